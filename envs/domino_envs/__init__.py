@@ -1,0 +1,85 @@
+"""domino_envs: the eight multi-confounded environments of DOMINO (NeurIPS 2022, Appendix C).
+
+Importing the package registers the gymnasium ids below. It depends on gymnasium, mujoco and numpy
+only (never torch), so any RL library can use it::
+
+    import gymnasium as gym
+    import domino_envs
+
+    env = gym.make("domino_envs/HalfCheetah-m-d-v0")
+    space = env.unwrapped.confounder_space        # names, train and test value sets
+    env.unwrapped.set_confounders({"mass": 1.5, "damping": 0.4})
+    obs, info = env.reset(seed=0)                  # the setting takes effect at this reset
+    r = env.unwrapped.reward_fn(obs_batch, action_batch, next_obs_batch)  # numpy or torch
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+
+from domino_envs.confounders import SPLITS, Confounder, ConfounderSpace, Setting
+
+__all__ = [
+    "ENV_IDS",
+    "ENV_SPECS",
+    "SPLITS",
+    "Confounder",
+    "ConfounderSpace",
+    "EnvSpec",
+    "Setting",
+    "check_env_id",
+]
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """What registration needs: the id, the class, and the episode length."""
+
+    env_id: str
+    entry_point: str
+    max_episode_steps: int
+
+
+# Episode lengths follow the official DOMINO code, except Pendulum, which the paper says runs 200
+# steps. The model-based recipe collects shorter (200-step) trajectories through max_episode_steps.
+ENV_SPECS: tuple[EnvSpec, ...] = (
+    EnvSpec(
+        "domino_envs/CartPoleSwingUp-f-l-v0",
+        "domino_envs.cartpole_swingup:CartPoleSwingUpForceLength",
+        500,
+    ),
+    EnvSpec("domino_envs/Pendulum-m-l-v0", "domino_envs.pendulum:PendulumMassLength", 200),
+    EnvSpec("domino_envs/HalfCheetah-m-d-v0", "domino_envs.half_cheetah:HalfCheetahMassDamping", 1000),
+    EnvSpec("domino_envs/Ant-m-d-v0", "domino_envs.ant:AntMassDamping", 1000),
+    EnvSpec(
+        "domino_envs/SlimHumanoid-m-d-v0", "domino_envs.slim_humanoid:SlimHumanoidMassDamping", 1000
+    ),
+    EnvSpec("domino_envs/Hopper-m-d-v0", "domino_envs.hopper:HopperMassDamping", 500),
+    EnvSpec("domino_envs/CrippledAnt-m-d-v0", "domino_envs.ant:CrippledAnt", 1000),
+    EnvSpec(
+        "domino_envs/CrippledHalfCheetah-m-d-v0", "domino_envs.half_cheetah:CrippledHalfCheetah", 1000
+    ),
+)
+ENV_IDS: tuple[str, ...] = tuple(spec.env_id for spec in ENV_SPECS)
+
+
+def check_env_id(env_id: str) -> str:
+    """Returns ``env_id`` if it is a domino env, else raises ``ValueError`` listing the valid ids."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"unknown env id {env_id!r}; choose one of {', '.join(ENV_IDS)}")
+    return env_id
+
+
+def _register_all() -> None:
+    for spec in ENV_SPECS:
+        if spec.env_id not in gym.registry:
+            gym.register(
+                id=spec.env_id,
+                entry_point=spec.entry_point,
+                max_episode_steps=spec.max_episode_steps,
+            )
+
+
+_register_all()

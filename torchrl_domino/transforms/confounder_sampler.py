@@ -1,0 +1,293 @@
+"""ConfounderSampler: draws the hidden confounders u of each episode (paper Sec. 3, Appendix C).
+
+"For both the training and testing phase, we sample the confounders at the beginning of each episode.
+During training, we randomly select a combination of confounders from a training set. At test time, we
+evaluate each algorithm in unseen environments with confounders outside the training range."
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from domino_envs import SPLITS, ConfounderSpace, Setting
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, Transform, TransformedEnv
+from torchrl.envs.transforms import Compose
+
+from torchrl_domino import keys
+
+# Mixed into every seed so the sampler's stream never equals the env's own reset-noise stream.
+_SAMPLER_SALT = 0x0C0F0D
+
+
+def _check_split(split: str) -> str:
+    if split not in SPLITS:
+        raise ValueError(f"split={split!r} is not allowed; choose one of {SPLITS}")
+    return split
+
+
+class ConfounderSampler(Transform):
+    """Picks one confounder setting before each reset of a ``domino_envs`` env and applies it.
+
+    Before the base env resets, the sampler chooses a setting and calls the env's
+    ``set_confounders``; the new physics holds for the whole episode. Every step's tensordict then
+    carries
+
+    * ``confounders``: float32 ``[*batch, num_confounders]``, the values in ``confounder_space.names``
+      order (the paper's u; never shown to a context encoder, but needed to group data by setting);
+    * ``setting_id``: int64 ``[*batch]``, stable for a combination across runs and processes (train
+      settings ``0..n_train-1``, then test settings; see ``ConfounderSpace.setting_id``).
+
+    Args:
+        split: ``"train"`` or ``"test"``: the split whose Cartesian product is sampled uniformly at
+            random when ``settings`` is None. Switch it at run time with :meth:`set_split` (or
+            :func:`switch_split` for batched envs) without rebuilding the env.
+        settings: ``None`` (random settings of ``split``), one mapping (a fixed setting), or a
+            sequence of mappings, cycled through in order, one per episode. Partial mappings are
+            completed from the env's nominal setting.
+        seed: mixed with the seed that reaches the env (``env.set_seed``). TorchRL seeds only the
+            base env, so the sampler derives its generator from the env's seed: the sequence repeats
+            with the same seed, and ``ParallelEnv``/``SerialEnv`` workers, which get distinct seeds,
+            never draw the same sequence. Without an env seed, ``seed`` alone fixes the sequence.
+        confounders_key / setting_id_key: output keys.
+
+    The sampler must sit directly on an unbatched ``GymEnv`` of a ``domino_envs`` id, because it sets
+    the physics of that simulator; in a ``ParallelEnv`` put it inside each worker's env::
+
+        >>> def make_env():
+        ...     return TransformedEnv(GymEnv("domino_envs/Pendulum-m-l-v0"), ConfounderSampler())
+        >>> env = TransformedEnv(ParallelEnv(2, make_env), HistoryStack(10))
+        >>> env.set_seed(0)
+        >>> switch_split(env, "test")
+    """
+
+    def __init__(
+        self,
+        split: str = "train",
+        settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+        seed: int | None = None,
+        confounders_key: str = keys.CONFOUNDERS,
+        setting_id_key: str = keys.SETTING_ID,
+    ) -> None:
+        super().__init__(in_keys=[], out_keys=[confounders_key, setting_id_key])
+        self.split = _check_split(split)
+        self.seed = seed
+        self.confounders_key = confounders_key
+        self.setting_id_key = setting_id_key
+        self._settings = self._as_setting_list(settings)
+        self._rng = np.random.default_rng(self._entropy(None))
+        self._cycle: Iterator[int] | None = None
+        self._env_rng_seen: np.random.Generator | None = None
+        self._current: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._gym_env: Any = None
+
+    # -- public control -------------------------------------------------------------------------
+    def set_split(self, split: str) -> None:
+        """Draws random settings of ``split`` from the next reset on (dropping explicit settings)."""
+        self.split = _check_split(split)
+        self._settings = None
+        self._cycle = None
+
+    def set_settings(self, settings: Mapping[str, float] | Sequence[Mapping[str, float]]) -> None:
+        """Uses a fixed setting, or cycles through a list, from the next reset on."""
+        settings_list = self._as_setting_list(settings)
+        if self._gym_env is not None:
+            settings_list = [self.confounder_space.validate(s) for s in settings_list or []]
+        self._settings = settings_list
+        self._cycle = None
+
+    @property
+    def confounder_space(self) -> ConfounderSpace:
+        return self._env().confounder_space
+
+    @staticmethod
+    def _as_setting_list(settings: Any) -> list[Mapping[str, float]] | None:
+        if settings is None:
+            return None
+        if isinstance(settings, Mapping):
+            return [settings]
+        settings = list(settings)
+        if not settings or not all(isinstance(s, Mapping) for s in settings):
+            raise ValueError(
+                "settings must be None, a mapping from confounder name to value, or a non-empty "
+                f"list of such mappings; got {settings!r}"
+            )
+        return settings
+
+    # -- the env behind the transform ------------------------------------------------------------
+    def _env(self) -> Any:
+        """The unwrapped gymnasium env whose physics the sampler sets (resolved once per parent)."""
+        if self._gym_env is None:
+            parent = self.parent
+            if parent is None:
+                raise RuntimeError("ConfounderSampler is not attached to an env yet")
+            base = parent.base_env
+            if base.batch_size != torch.Size([]):
+                raise ValueError(
+                    f"ConfounderSampler needs an unbatched GymEnv, got batch_size="
+                    f"{tuple(base.batch_size)}; in a ParallelEnv/SerialEnv put the sampler inside "
+                    "each worker's env"
+                )
+            gym_env = getattr(getattr(base, "_env", None), "unwrapped", None)
+            if not hasattr(gym_env, "confounder_space"):
+                raise ValueError(
+                    f"ConfounderSampler needs a domino_envs environment, got {base!r}; use "
+                    "GymEnv('domino_envs/<id>')"
+                )
+            self._gym_env = gym_env
+            if self._settings is not None:
+                self._settings = [gym_env.confounder_space.validate(s) for s in self._settings]
+        return self._gym_env
+
+    def set_container(self, container: Transform | EnvBase) -> None:
+        super().set_container(container)
+        self._gym_env = None
+
+    def reset_parent(self) -> None:
+        super().reset_parent()
+        self._gym_env = None
+
+    # -- seeding ---------------------------------------------------------------------------------
+    def _entropy(self, env_seed: int | None) -> list[int] | None:
+        parts = [p for p in (self.seed, env_seed) if p is not None]
+        return [_SAMPLER_SALT, *[int(p) % 2**128 for p in parts]] if parts else None
+
+    def _sync_seed(self, gym_env: Any) -> None:
+        """Reseeds from the env when a seed has reached it since the last reset.
+
+        gymnasium builds a new ``np_random`` generator exactly when ``reset(seed=...)`` runs, so a
+        changed generator object means the env was (re)seeded. The first time, an env that was never
+        seeded (``_np_random`` still None) keeps the constructor-seeded stream.
+        """
+        never_seeded = getattr(gym_env, "_np_random", None) is None
+        generator = gym_env.np_random  # creates one, as gymnasium's own reset would
+        if generator is self._env_rng_seen:
+            return
+        first_look = self._env_rng_seen is None
+        self._env_rng_seen = generator
+        if first_look and never_seeded:
+            return
+        env_seed = gym_env.np_random_seed
+        self._rng = np.random.default_rng(self._entropy(env_seed if env_seed >= 0 else None))
+        self._cycle = None
+
+    # -- choosing a setting ----------------------------------------------------------------------
+    def _next_setting(self) -> Setting:
+        space: ConfounderSpace = self._env().confounder_space
+        if self._settings is None:
+            candidates = space.settings(self.split)
+            return candidates[int(self._rng.integers(len(candidates)))]
+        if self._cycle is None:
+            self._cycle = itertools.cycle(range(len(self._settings)))
+        return space.validate(self._settings[next(self._cycle)])
+
+    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
+        gym_env = self._env()
+        self._sync_seed(gym_env)
+        setting = self._next_setting()
+        gym_env.set_confounders(setting)
+        space = gym_env.confounder_space
+        device = self.parent.device
+        self._current = (
+            torch.tensor(space.as_vector(setting), dtype=torch.float32, device=device),
+            torch.tensor(space.setting_id(setting), dtype=torch.int64, device=device),
+        )
+        return super()._reset_env_preprocess(tensordict)
+
+    # -- writing the keys ------------------------------------------------------------------------
+    def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._current is None:
+            raise RuntimeError("the env must be reset before it is stepped")
+        confounders, setting_id = self._current
+        # Clones: each step owns its entries, so an in-place edit downstream can't leak across steps.
+        tensordict.set(self.confounders_key, confounders.clone())
+        tensordict.set(self.setting_id_key, setting_id.clone())
+        return tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._write(tensordict_reset)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._write(next_tensordict)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        batch = observation_spec.shape
+        device = observation_spec.device
+        num_confounders = len(self._env().confounder_space)
+        observation_spec[self.confounders_key] = Unbounded(
+            shape=(*batch, num_confounders), dtype=torch.float32, device=device
+        )
+        observation_spec[self.setting_id_key] = Unbounded(
+            shape=batch, dtype=torch.int64, device=device
+        )
+        return observation_spec
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError("ConfounderSampler acts inside an env; it has no standalone forward")
+
+    def __repr__(self) -> str:
+        mode = "random" if self._settings is None else f"{len(self._settings)} setting(s)"
+        return f"{type(self).__name__}(split={self.split!r}, mode={mode}, seed={self.seed})"
+
+
+# -- reaching the samplers of a (batched) env ----------------------------------------------------
+def _sampler_paths(transform: Transform, prefix: tuple[str, ...]) -> list[tuple[str, ...]]:
+    """Attribute paths from a TransformedEnv to each ConfounderSampler in its transform tree."""
+    if isinstance(transform, ConfounderSampler):
+        return [prefix]
+    if isinstance(transform, Compose):
+        paths = []
+        for index, child in enumerate(transform.transforms):
+            paths += _sampler_paths(child, (*prefix, "transforms", str(index)))
+        return paths
+    return []
+
+
+def _call_on_samplers(env: EnvBase, method: str, *args: Any) -> int:
+    """Calls ``sampler.<method>(*args)`` on every ConfounderSampler in ``env``; returns the count."""
+    if isinstance(env, TransformedEnv):
+        count = 0
+        for path in _sampler_paths(env.transform, ()):
+            target: Any = env.transform
+            for name in path:
+                target = getattr(target, name)
+            getattr(target, method)(*args)
+            count += 1
+        return count + _call_on_samplers(env.base_env, method, *args)
+    if isinstance(env, ParallelEnv):
+        # The samplers live in the worker processes. Build one worker env locally to learn where the
+        # sampler sits in its transform tree, then send the call down that attribute path: a
+        # ParallelEnv forwards chained attribute access (env.transform.set_split(...)) to workers.
+        probe = env.create_env_fn[0](**env.create_env_kwargs[0])
+        try:
+            paths = _sampler_paths(probe.transform, ()) if isinstance(probe, TransformedEnv) else []
+        finally:
+            probe.close()
+        if env.is_closed:
+            env.start()
+        for path in paths:
+            target = env.transform
+            for name in path:
+                target = getattr(target, name)
+            getattr(target, method)(*args)
+        return len(paths) * env.num_workers
+    if isinstance(env, SerialEnv):
+        if env.is_closed:
+            env.start()
+        return sum(_call_on_samplers(worker, method, *args) for worker in env._envs)
+    return 0
+
+
+def switch_split(env: EnvBase, split: str) -> None:
+    """Switches every ConfounderSampler in ``env`` (plain, Serial or Parallel) to ``split``.
+
+    The change applies from each sub-env's next reset on; nothing is rebuilt.
+    """
+    _check_split(split)
+    if _call_on_samplers(env, "set_split", split) == 0:
+        raise ValueError(f"no ConfounderSampler found in {type(env).__name__}")

@@ -147,6 +147,9 @@ class ConfounderSampler(Transform):
     def set_container(self, container: Transform | EnvBase) -> None:
         super().set_container(container)
         self._gym_env = None
+        # Check the env and the settings as soon as the env is known, before any work starts.
+        if self.parent is not None:
+            self._env()
 
     def reset_parent(self) -> None:
         super().reset_parent()

@@ -1,0 +1,168 @@
+"""ConfounderSampler: settings per episode, keys and specs, splits, seeding, batched envs."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs import GymEnv, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.transforms import ConfounderSampler, switch_split
+
+PENDULUM = "domino_envs/Pendulum-m-l-v0"
+N_TRAIN = 11 * 11  # Pendulum: 11 masses x 11 lengths
+N_TEST = 4 * 4
+
+
+def make_env(env_id: str = PENDULUM, **sampler_kwargs) -> TransformedEnv:
+    return TransformedEnv(GymEnv(env_id), ConfounderSampler(**sampler_kwargs))
+
+
+def make_pendulum() -> TransformedEnv:
+    """Module-level factory: ParallelEnv workers must be able to pickle it."""
+    return make_env()
+
+
+def reset_ids(env, resets: int) -> list[int]:
+    return [int(env.reset()["setting_id"]) for _ in range(resets)]
+
+
+@pytest.mark.parametrize(
+    "env_id", ["domino_envs/Pendulum-m-l-v0", "domino_envs/CrippledAnt-m-d-v0"]
+)
+def test_specs_and_keys_on_every_step(env_id):
+    env = make_env(env_id)
+    check_env_specs(env)
+    env.set_seed(0)
+    rollout = env.rollout(6, break_when_any_done=False)
+    space = env.base_env._env.unwrapped.confounder_space
+    assert rollout["confounders"].shape == (6, len(space))
+    assert rollout["confounders"].dtype == torch.float32
+    assert rollout["setting_id"].dtype == torch.int64
+    assert torch.equal(rollout["next", "setting_id"], rollout["setting_id"])
+    applied = env.base_env._env.unwrapped.confounders
+    assert rollout["confounders"][0].tolist() == pytest.approx(space.as_vector(applied))
+    assert int(rollout["setting_id"][0]) == space.setting_id(applied)
+
+
+def test_random_train_settings_by_default():
+    env = make_env(seed=3)
+    unwrapped = env.base_env._env.unwrapped
+    train = unwrapped.confounder_space.train
+    ids = set()
+    for _ in range(30):
+        td = env.reset()
+        ids.add(int(td["setting_id"]))
+        setting = unwrapped.confounders
+        assert all(setting[name] in train[name] for name in train)
+    assert max(ids) < N_TRAIN
+    assert len(ids) > 10  # random, not fixed
+
+
+def test_fixed_setting_and_cycle():
+    fixed = make_env(settings={"mass": 1.5, "length": 0.5})
+    # mass 1.5 is the 4th test mass (index 3), length 0.5 the 1st test length: 3 * 4 + 0.
+    assert reset_ids(fixed, 3) == [N_TRAIN + 12] * 3
+
+    cycle = [{"mass": 0.5, "length": 0.5}, {"mass": 3.0}, {"mass": 0.75, "length": 0.75}]
+    env = make_env(settings=cycle)
+    seen = []
+    for _ in range(6):
+        env.reset()
+        seen.append(env.base_env._env.unwrapped.confounders)
+    assert [s["mass"] for s in seen] == [0.5, 3.0, 0.75] * 2
+    assert seen[1]["length"] == 1.0  # a partial setting is completed from the nominal one
+
+
+def test_set_split_switches_without_rebuilding():
+    env = make_env(seed=0)
+    assert max(reset_ids(env, 10)) < N_TRAIN
+    sampler = env.transform
+    sampler.set_split("test")
+    test_ids = reset_ids(env, 10)
+    assert all(N_TRAIN <= i < N_TRAIN + N_TEST for i in test_ids)
+    switch_split(env, "train")
+    assert max(reset_ids(env, 10)) < N_TRAIN
+
+
+def test_same_seed_repeats_and_different_seeds_differ():
+    env = make_env()
+    sequences = []
+    for seed in (0, 0, 1):
+        env.set_seed(seed)
+        sequences.append(reset_ids(env, 8))
+    assert sequences[0] == sequences[1]
+    assert sequences[0] != sequences[2]
+    # The constructor seed alone fixes the stream of an env that is never seeded.
+    assert reset_ids(make_env(seed=7), 8) == reset_ids(make_env(seed=7), 8)
+
+
+def test_serial_env_workers_differ_and_switch_split():
+    env = SerialEnv(2, make_pendulum)
+    env.set_seed(0)
+    ids = torch.stack([env.reset()["setting_id"] for _ in range(6)])
+    assert not torch.equal(ids[:, 0], ids[:, 1])
+    switch_split(env, "test")
+    assert (env.reset()["setting_id"] >= N_TRAIN).all()
+    env.close()
+
+
+def test_parallel_env_seeding_split_and_partial_reset():
+    env = ParallelEnv(2, make_pendulum)
+    try:
+        runs = []
+        for _ in range(2):
+            env.set_seed(0)
+            runs.append(torch.stack([env.reset()["setting_id"] for _ in range(6)]))
+        assert torch.equal(runs[0], runs[1])  # the same seed repeats
+        assert not torch.equal(runs[0][:, 0], runs[0][:, 1])  # workers draw different sequences
+
+        switch_split(env, "test")
+        td = env.reset()
+        assert (td["setting_id"] >= N_TRAIN).all()
+
+        # Partial reset: only worker 1 resets; worker 0 keeps its episode and its setting.
+        before = td["setting_id"].clone()
+        changed = False
+        for _ in range(8):
+            td = td.clone().set("_reset", torch.tensor([[False], [True]]))
+            td = env.reset(td)
+            assert td["setting_id"][0] == before[0]
+            changed |= bool(td["setting_id"][1] != before[1])
+        assert changed
+        rollout = env.rollout(3)
+        assert rollout["confounders"].shape == (2, 3, 2)
+    finally:
+        env.close()
+
+
+def test_setting_id_is_stable_across_processes():
+    env = make_env(settings={"mass": 0.8, "length": 1.2})
+    local = int(env.reset()["setting_id"])
+    code = (
+        "import gymnasium as gym, domino_envs;"
+        "u = gym.make('domino_envs/Pendulum-m-l-v0').unwrapped;"
+        "print(u.confounder_space.setting_id({'mass': 0.8, 'length': 1.2}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert int(out.stdout.strip()) == local
+
+
+def test_clear_errors():
+    with pytest.raises(ValueError, match=r"split='val'.*'train', 'test'"):
+        ConfounderSampler(split="val")
+    with pytest.raises(ValueError, match=r"split='val'"):
+        ConfounderSampler().set_split("val")
+    with pytest.raises(ValueError, match=r"unknown confounder 'gravity'"):
+        make_env(settings={"gravity": 2.0})
+    with pytest.raises(ValueError, match=r"mass=-1.0"):
+        make_env(settings={"mass": -1.0})
+    with pytest.raises(ValueError, match=r"needs a domino_envs environment"):
+        TransformedEnv(GymEnv("Pendulum-v1"), ConfounderSampler())
+    with pytest.raises(ValueError, match=r"no ConfounderSampler"):
+        switch_split(GymEnv(PENDULUM), "test")

@@ -7,7 +7,6 @@ import sys
 
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.envs import GymEnv, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 

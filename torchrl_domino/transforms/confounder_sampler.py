@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from domino_envs import SPLITS, ConfounderSpace, Setting
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, Transform, TransformedEnv
 from torchrl.envs.transforms import Compose
 
+from domino_envs import SPLITS, ConfounderSpace, Setting
 from torchrl_domino import keys
 
 # Mixed into every seed so the sampler's stream never equals the env's own reset-noise stream.

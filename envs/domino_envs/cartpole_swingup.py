@@ -2,7 +2,7 @@
 
 The paper names the CartPoleSwingUp dynamics of the ``gym-cartpole-swingup`` package. That package is
 built on the old ``gym`` API and its gymnasium namesake has other dynamics and needs pygame, so the
-dynamics are written here, following the package's equations (semi-implicit Euler, dt = 0.01 s, cart
+dynamics are written here, following the package's equations (explicit Euler, dt = 0.01 s, cart
 and pole 0.5 kg each, friction 0.1, g = 9.82) with the push force and pole length as confounders.
 
 Observation (5): ``[x, ẋ, cos θ, sin θ, θ̇]``, θ = 0 upright; the pole starts pointing down.
@@ -51,7 +51,7 @@ class CartPolePhysics:
 class CartPoleSwingUpForceLength(Confounded, gym.Env):
     """``domino_envs/CartPoleSwingUp-f-l-v0``: push force and pole length."""
 
-    metadata = {"render_modes": []}  # noqa: RUF012
+    metadata = {"render_modes": []}
     confounder_space = ConfounderSpace(
         (
             Confounder(

@@ -30,14 +30,16 @@ class Confounded:
     def set_confounders(self, mapping: Mapping[str, object]) -> None:
         """Validates ``mapping`` and applies it from the next reset on.
 
-        A partial mapping is completed from the current setting. Values outside both the train and
-        test sets are allowed when valid, so users can probe other settings.
+        A partial mapping is completed from the pending setting if there is one, else from the
+        current setting, so partial updates before a reset accumulate. Values outside both the train
+        and test sets are allowed when valid, so users can probe other settings.
 
         Raises:
             ValueError: for an unknown name, a non-positive or non-finite scale, or an index outside
                 the env's legs or joints; the message names the value and what is allowed.
         """
-        self._pending = self.confounder_space.validate(mapping, base=self._confounders)
+        base = self._confounders if self._pending is None else self._pending
+        self._pending = self.confounder_space.validate(mapping, base=base)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """gymnasium ``reset``; ``options={"confounders": {...}}`` sets this episode's setting."""

@@ -42,13 +42,15 @@ class Confounder:
     def validate(self, value: object) -> float:
         """Returns ``value`` as a float, or raises ``ValueError`` naming it and what is allowed."""
         if self.choices is not None:
-            if isinstance(value, bool) or not _is_integral(value) or int(value) not in self.choices:
+            if _is_text_or_bool(value) or not _is_integral(value) or int(value) not in self.choices:
                 raise ValueError(
                     f"{self.name}={value!r} is not allowed; choose one of {self.choices}"
                     f" ({self.doc})"
                 )
             return float(int(value))
         try:
+            if _is_text_or_bool(value):  # float() would accept "1.5" and True
+                raise TypeError
             number = float(value)  # type: ignore[arg-type]
         except (TypeError, ValueError):
             raise ValueError(
@@ -59,6 +61,10 @@ class Confounder:
                 f"{self.name}={value!r} is not allowed; expected a finite value > 0 ({self.doc})"
             )
         return number
+
+
+def _is_text_or_bool(value: object) -> bool:
+    return isinstance(value, (str, bytes, bool))
 
 
 def _is_integral(value: object) -> bool:

@@ -1,8 +1,12 @@
 """What do ConfounderSampler + HistoryStack cost per env step? HalfCheetah, three ways, one run.
 
 1. plain gymnasium: ``gym.make(id)`` stepped in a Python loop;
-2. TorchRL ``GymEnv(id)``: ``env.rollout``;
+2. TorchRL ``GymEnv(id)``: ``env.rollout`` with a ``RandomPolicy``;
 3. ``GymEnv(id)`` + ``ConfounderSampler`` + ``HistoryStack(10)``: the same ``env.rollout``.
+
+Both TorchRL rollouts get an explicit policy, as collectors do. Without one, ``rollout`` calls
+``TransformedEnv.rand_action``, which compares the full action specs of the transformed and base env on
+every step because ``GymEnv`` overrides ``rand_action``: a cost real runs never pay.
 
 The three run interleaved for ``--repeats`` rounds and each reports its median, so machine noise hits
 them alike. The last line is ``overhead_ratio=<time per step of 3 / time per step of 2>``; the target is
@@ -24,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torchrl.envs import Compose, GymEnv, TransformedEnv
+from torchrl.envs.utils import RandomPolicy
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
@@ -50,10 +55,11 @@ def plain_gymnasium(steps: int, episode_len: int) -> Callable[[], float]:
 
 def torchrl_rollout(env: TransformedEnv | GymEnv, steps: int) -> Callable[[], float]:
     env.set_seed(0)
+    policy = RandomPolicy(env.action_spec)
 
     def run() -> float:
         start = time.perf_counter()
-        env.rollout(steps, break_when_any_done=False)
+        env.rollout(steps, policy, break_when_any_done=False)
         return time.perf_counter() - start
 
     return run
@@ -75,9 +81,12 @@ def main() -> None:
         GymEnv(ENV_ID, max_episode_steps=args.episode_len),
         Compose(ConfounderSampler(split="train"), HistoryStack(history_len=10)),
     )
+    # TransformedEnv with no transform: how much of the overhead is TorchRL's wrapper itself.
+    empty = TransformedEnv(GymEnv(ENV_ID, max_episode_steps=args.episode_len), Compose())
     contenders = {
         "gymnasium": plain_gymnasium(args.steps, args.episode_len),
         "GymEnv": torchrl_rollout(gym_env, args.steps),
+        "TransformedEnv(GymEnv, Compose())": torchrl_rollout(empty, args.steps),
         "GymEnv+ConfounderSampler+HistoryStack": torchrl_rollout(transformed, args.steps),
     }
     for run in contenders.values():  # warm-up: imports, spec caches, first allocations
@@ -91,6 +100,8 @@ def main() -> None:
     print(f"HalfCheetah, {args.steps} steps x {args.repeats} repeats, episodes of {args.episode_len}")
     for name, seconds in per_step.items():
         print(f"  {name:<40} {1 / seconds:>9.0f} steps/s   {seconds * 1e6:>7.1f} us/step")
+    wrapper = per_step["TransformedEnv(GymEnv, Compose())"] / per_step["GymEnv"]
+    print(f"wrapper_only_ratio={wrapper:.3f}  (TransformedEnv with no transform / GymEnv)")
     ratio = per_step["GymEnv+ConfounderSampler+HistoryStack"] / per_step["GymEnv"]
     print(f"overhead_ratio={ratio:.3f}")
 

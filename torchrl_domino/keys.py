@@ -12,3 +12,11 @@ HISTORY = "history"
 HISTORY_MASK = "history_mask"
 CONTEXT = "context"
 TRAJ_IDS = ("collector", "traj_ids")
+
+# Training batches of torchrl_domino.data.ContextBatchSampler (see its docstring for shapes).
+WINDOW = "window"  # the future_len steps predicted from the history before them
+NEXT_OBSERVATION = "next_observation"
+POSITIVE = "positive"  # a segment from the anchor's setting (I(c_i; T) positive)
+NEGATIVES = "negatives"  # K-1 segments from other settings (I(c_i; T) negatives)
+SAME_EPISODE = "same_episode"  # another history from the anchor's episode (c_j positive)
+OTHER_EPISODES = "other_episodes"  # K-1 histories from other episodes (c_j negatives)

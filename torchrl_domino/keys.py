@@ -20,3 +20,7 @@ POSITIVE = "positive"  # a segment from the anchor's setting (I(c_i; T) positive
 NEGATIVES = "negatives"  # K-1 segments from other settings (I(c_i; T) negatives)
 SAME_EPISODE = "same_episode"  # another history from the anchor's episode (c_j positive)
 OTHER_EPISODES = "other_episodes"  # K-1 histories from other episodes (c_j negatives)
+
+# Outputs of ContextualDynamics: the Gaussian over the *normalised* state change, per member and head.
+DELTA_MEAN = "delta_mean"
+DELTA_LOG_VAR = "delta_log_var"

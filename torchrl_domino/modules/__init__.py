@@ -1,0 +1,18 @@
+"""Models: the context encoder g_φ, the trajectory encoder h_w and the contextual dynamics f_ϕ."""
+
+from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet, transition_dim
+from torchrl_domino.modules.dynamics import CONTEXT_MODES, ContextualDynamics, ContextualDynamicsNet
+from torchrl_domino.modules.normalizer import Normalizer
+from torchrl_domino.modules.trajectory_encoder import TrajectoryEncoder, TrajectoryEncoderNet
+
+__all__ = [
+    "CONTEXT_MODES",
+    "ContextEncoder",
+    "ContextEncoderNet",
+    "ContextualDynamics",
+    "ContextualDynamicsNet",
+    "Normalizer",
+    "TrajectoryEncoder",
+    "TrajectoryEncoderNet",
+    "transition_dim",
+]

@@ -1,0 +1,25 @@
+"""Loss modules: decomposed InfoNCE, transition prediction, their sum, and the baseline presets."""
+
+from torchrl_domino.objectives import functional
+from torchrl_domino.objectives.domino import DominoLoss
+from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
+from torchrl_domino.objectives.prediction import PredictionLoss
+from torchrl_domino.objectives.presets import (
+    PRESETS,
+    ContextModel,
+    ContextPreset,
+    build_context_model,
+    get_preset,
+)
+
+__all__ = [
+    "PRESETS",
+    "ContextModel",
+    "ContextPreset",
+    "DecomposedInfoNCELoss",
+    "DominoLoss",
+    "PredictionLoss",
+    "build_context_model",
+    "functional",
+    "get_preset",
+]

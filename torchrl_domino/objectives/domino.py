@@ -1,0 +1,78 @@
+"""DOMINO's overall objective: ``L = L_pre + L_NCE`` (paper Eq. 10)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from torchrl_domino import keys
+from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
+from torchrl_domino.objectives.prediction import PredictionLoss
+
+
+class DominoLoss(LossModule):
+    """The weighted sum of a :class:`PredictionLoss` and an optional :class:`DecomposedInfoNCELoss`.
+
+    The two terms stay separate entries, ``loss_prediction`` and ``loss_infonce`` (each already
+    multiplied by its weight): a TorchRL trainer sums every ``loss_*`` entry, and a loop that follows
+    Algorithm 1's update order (an encoder step on ``L_NCE``, then a step on ``L_pre``) can backprop
+    them one at a time. All diagnostics of both terms are passed through.
+
+    ``set_keys`` accepts the keys of both terms and forwards each to the terms that read it.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        history: NestedKey = keys.HISTORY
+        history_mask: NestedKey = keys.HISTORY_MASK
+        observation: NestedKey = (keys.WINDOW, keys.OBSERVATION)
+        action: NestedKey = (keys.WINDOW, keys.ACTION)
+        next_observation: NestedKey = (keys.WINDOW, keys.NEXT_OBSERVATION)
+        positive: NestedKey = (keys.POSITIVE, keys.HISTORY)
+        positive_mask: NestedKey = (keys.POSITIVE, keys.HISTORY_MASK)
+        negatives: NestedKey = (keys.NEGATIVES, keys.HISTORY)
+        negatives_mask: NestedKey = (keys.NEGATIVES, keys.HISTORY_MASK)
+        same_episode: NestedKey = (keys.SAME_EPISODE, keys.HISTORY)
+        same_episode_mask: NestedKey = (keys.SAME_EPISODE, keys.HISTORY_MASK)
+        other_episodes: NestedKey = (keys.OTHER_EPISODES, keys.HISTORY)
+        other_episodes_mask: NestedKey = (keys.OTHER_EPISODES, keys.HISTORY_MASK)
+
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        prediction_loss: PredictionLoss,
+        infonce_loss: DecomposedInfoNCELoss | None = None,
+        prediction_weight: float = 1.0,
+        infonce_weight: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.prediction_loss = prediction_loss
+        self.infonce_loss = infonce_loss
+        self.prediction_weight = prediction_weight
+        self.infonce_weight = infonce_weight
+
+    @property
+    def terms(self) -> list[LossModule]:
+        return [t for t in (self.prediction_loss, self.infonce_loss) if t is not None]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def set_keys(self, **kwargs) -> None:
+        super().set_keys(**kwargs)
+        for term in self.terms:
+            accepted = {f.name for f in fields(term.default_keys)}
+            term.set_keys(**{k: v for k, v in kwargs.items() if k in accepted})
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        out = self.prediction_loss(tensordict)
+        out["loss_prediction"] = self.prediction_weight * out["loss_prediction"]
+        if self.infonce_loss is not None:
+            nce = self.infonce_loss(tensordict)
+            nce["loss_infonce"] = self.infonce_weight * nce["loss_infonce"]
+            out.update(nce)
+        return out

@@ -1,0 +1,56 @@
+"""The math of DOMINO's objectives as plain functions on tensors."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F  # noqa: N812  (the conventional alias)
+from torch import Tensor
+
+
+def cosine_critic(query: Tensor, keys: Tensor, temperature: float) -> Tensor:
+    """``ψ(q, k) = cos(q, k) / τ``: "cosine similarity ... by dot product after normalization" (Sec. 4.2).
+
+    ``query [..., m]``, ``keys [..., K, m]`` -> ``[..., K]``.
+    """
+    query = F.normalize(query, dim=-1)
+    keys = F.normalize(keys, dim=-1)
+    return (keys @ query.unsqueeze(-1)).squeeze(-1) / temperature
+
+
+def info_nce(query: Tensor, positive: Tensor, negatives: Tensor, temperature: float) -> Tensor:
+    """The InfoNCE estimate of the mutual information, per sample, in nats (paper Eq. 5, 7, 8).
+
+    ``I_NCE = log( e^{ψ(q, k⁺)} / ((1/K) Σ_{k=1..K} e^{ψ(q, k)}) )``, where the sum runs over the
+    positive and the K−1 negatives and ψ is the cosine similarity divided by ``temperature``. It is at
+    most ``log K`` (Lemma 1), reached when the positive dominates every negative.
+
+    Args:
+        query: ``[B, m]``.
+        positive: ``[B, m]``, the key drawn jointly with the query.
+        negatives: ``[B, K−1, m]``, keys drawn from the marginal.
+        temperature: ``τ > 0``.
+
+    Returns:
+        ``[B]``: the estimate for each sample (average it for the bound).
+    """
+    if temperature <= 0:
+        raise ValueError(f"temperature={temperature} must be > 0")
+    if negatives.dim() != query.dim() + 1 or negatives.shape[-1] != query.shape[-1]:
+        raise ValueError(
+            f"negatives must be [B, K-1, m] for query [B, m]; got {tuple(negatives.shape)} and "
+            f"{tuple(query.shape)}"
+        )
+    candidates = torch.cat([positive.unsqueeze(-2), negatives], dim=-2)  # [B, K, m]
+    logits = cosine_critic(query, candidates, temperature)
+    num_candidates = candidates.shape[-2]
+    return logits[..., 0] - torch.logsumexp(logits, dim=-1) + math.log(num_candidates)
+
+
+def gaussian_nll(mean: Tensor, log_var: Tensor, target: Tensor) -> Tensor:
+    """Negative log-likelihood of ``target`` under ``N(mean, exp(log_var))``, without the constant.
+
+    ``((mean − target)² e^{−log_var} + log_var) / 2``, elementwise (broadcasting ``target``).
+    """
+    return 0.5 * ((mean - target).pow(2) * torch.exp(-log_var) + log_var)

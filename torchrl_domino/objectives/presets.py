@@ -1,0 +1,119 @@
+"""The paper's method and its baselines as configurations of the same classes (Sec. 5).
+
+=========  ==============  ===========  =====  ===============  ========
+preset     contexts N      context at   heads  multiple choice  InfoNCE
+=========  ==============  ===========  =====  ===============  ========
+domino     # confounders   input        3      yes              decomposed (Eq. 6)
+mino       1 (entangled)   input        3      yes              I(c; T) only
+tmcl       1 (entangled)   heads        3      yes              no
+cadm       1 (entangled)   input        1      no               no
+none       0 (no context)  —            1      no               no  (PETS-like)
+=========  ==============  ===========  =====  ===============  ========
+
+DOMINO's context enters the prediction network's input, as Appendix D.1 says ("the input is given as a
+concatenation of state, action, and context vector"), on top of T-MCL's three multiple-choice heads
+and adaptive planning. CaDM's backward model and T-MCL's/PETS's ensembles are not part of the presets;
+``ensemble_size`` adds an ensemble to any of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torchrl_domino.modules import ContextEncoder, ContextualDynamics, TrajectoryEncoder
+from torchrl_domino.objectives.domino import DominoLoss
+from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
+from torchrl_domino.objectives.prediction import PredictionLoss
+
+NUM_CONFOUNDERS = -1  # sentinel: one context vector per confounder
+
+
+@dataclass(frozen=True)
+class ContextPreset:
+    """How a method configures the shared parts (see the module docstring's table)."""
+
+    name: str
+    num_contexts: int  # NUM_CONFOUNDERS, 1, or 0 for no context
+    context_mode: str
+    num_heads: int
+    multiple_choice: bool
+    use_infonce: bool
+
+    def resolve_num_contexts(self, num_confounders: int) -> int:
+        return num_confounders if self.num_contexts == NUM_CONFOUNDERS else self.num_contexts
+
+
+PRESETS: dict[str, ContextPreset] = {
+    p.name: p
+    for p in (
+        ContextPreset("domino", NUM_CONFOUNDERS, "input", 3, True, True),
+        ContextPreset("mino", 1, "input", 3, True, True),
+        ContextPreset("tmcl", 1, "heads", 3, True, False),
+        ContextPreset("cadm", 1, "input", 1, False, False),
+        ContextPreset("none", 0, "none", 1, False, False),
+    )
+}
+
+
+def get_preset(name: str | ContextPreset) -> ContextPreset:
+    """The preset called ``name``; raises ``ValueError`` listing the valid names."""
+    if isinstance(name, ContextPreset):
+        return name
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+@dataclass
+class ContextModel:
+    """The parts one preset builds: hand them to a planner, a policy or your own loop."""
+
+    preset: ContextPreset
+    context_encoder: ContextEncoder | None
+    trajectory_encoder: TrajectoryEncoder | None
+    dynamics: ContextualDynamics
+    loss: DominoLoss
+
+
+def build_context_model(
+    preset: str | ContextPreset,
+    obs_dim: int,
+    act_dim: int,
+    num_confounders: int,
+    history_len: int = 10,
+    context_dim: int = 10,
+    hidden_size: int = 200,
+    depth: int = 4,
+    ensemble_size: int = 1,
+    trajectory_temperature: float = 0.004,
+    context_temperature: float = 0.1,
+    infonce_weight: float = 1.0,
+) -> ContextModel:
+    """Builds encoder, trajectory encoder, dynamics and loss for ``preset`` (paper defaults)."""
+    preset = get_preset(preset)
+    num_contexts = preset.resolve_num_contexts(num_confounders)
+    encoder = (
+        ContextEncoder(obs_dim, act_dim, history_len, num_contexts, context_dim)
+        if num_contexts > 0
+        else None
+    )
+    dynamics = ContextualDynamics(
+        obs_dim,
+        act_dim,
+        context_size=num_contexts * context_dim,
+        context_mode=preset.context_mode,
+        num_heads=preset.num_heads,
+        hidden_size=hidden_size,
+        depth=depth,
+        ensemble_size=ensemble_size,
+    )
+    prediction = PredictionLoss(dynamics, encoder, multiple_choice=preset.multiple_choice)
+    trajectory_encoder = None
+    infonce = None
+    if preset.use_infonce:
+        trajectory_encoder = TrajectoryEncoder(obs_dim, act_dim, context_dim)
+        infonce = DecomposedInfoNCELoss(
+            encoder, trajectory_encoder, trajectory_temperature, context_temperature
+        )
+    loss = DominoLoss(prediction, infonce, infonce_weight=infonce_weight)
+    return ContextModel(preset, encoder, trajectory_encoder, dynamics, loss)

@@ -54,7 +54,7 @@ class DecomposedInfoNCELoss(LossModule):
         other_episodes_mask: NestedKey = (keys.OTHER_EPISODES, keys.HISTORY_MASK)
 
     default_keys = _AcceptedKeys
-    out_keys = ["loss_infonce", "infonce_trajectory", "infonce_cross", "infonce_cross_sum", "log_k"]
+    out_keys = ("loss_infonce", "infonce_trajectory", "infonce_cross", "infonce_cross_sum", "log_k")
 
     def __init__(
         self,

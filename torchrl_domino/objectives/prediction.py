@@ -41,7 +41,7 @@ class PredictionLoss(LossModule):
         next_observation: NestedKey = (keys.WINDOW, keys.NEXT_OBSERVATION)
 
     default_keys = _AcceptedKeys
-    out_keys = ["loss_prediction", "prediction_nll", "prediction_mse_per_head", "chosen_head_histogram"]
+    out_keys = ("loss_prediction", "prediction_nll", "prediction_mse_per_head", "chosen_head_histogram")
 
     def __init__(
         self,

@@ -38,6 +38,7 @@ class HistoryFeatures(nn.Module):
         return self.history_len * (self.feature_dim + 1)
 
     def forward(self, history: Tensor, mask: Tensor) -> Tensor:
+        mask = mask.expand(history.shape[:-1])
         valid = mask.unsqueeze(-1).to(history.dtype)
         slots = self.normalizer(history) * valid
         return torch.cat([slots.flatten(-2), mask.to(history.dtype)], dim=-1)

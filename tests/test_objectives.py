@@ -1,0 +1,255 @@
+"""info_nce, the decomposed InfoNCE, the prediction loss, DominoLoss and the presets."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_domino.modules import ContextEncoder, ContextualDynamics, TrajectoryEncoder
+from torchrl_domino.objectives import (
+    PRESETS,
+    DecomposedInfoNCELoss,
+    PredictionLoss,
+    build_context_model,
+    get_preset,
+)
+from torchrl_domino.objectives.functional import info_nce
+
+OBS, ACT, H, F, NEG = 3, 1, 10, 5, 7
+D = 2 * OBS + ACT
+
+
+def history_td(*batch: int, generator: torch.Generator) -> TensorDict:
+    return TensorDict(
+        {
+            "history": torch.randn(*batch, H, D, generator=generator),
+            "history_mask": torch.ones(*batch, H, dtype=torch.bool),
+        },
+        batch_size=list(batch),
+    )
+
+
+def make_batch(batch: int = 8, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    window = TensorDict(
+        {
+            "observation": torch.randn(batch, F, OBS, generator=g),
+            "action": torch.randn(batch, F, ACT, generator=g),
+            "next_observation": torch.randn(batch, F, OBS, generator=g),
+        },
+        batch_size=[batch, F],
+    )
+    td = history_td(batch, generator=g)
+    td["window"] = window
+    td["positive"] = history_td(batch, generator=g)
+    td["negatives"] = history_td(batch, NEG, generator=g)
+    td["same_episode"] = history_td(batch, generator=g)
+    td["other_episodes"] = history_td(batch, NEG, generator=g)
+    return td
+
+
+# ------------------------------------------------------------------ functional core
+
+
+def test_info_nce_hand_computed_three_candidates():
+    query = torch.tensor([[1.0, 0.0]])
+    positive = torch.tensor([[2.0, 0.0]])  # cos = 1
+    negatives = torch.tensor([[[0.0, 3.0], [-1.0, 0.0]]])  # cos = 0, -1
+    temperature = 0.5
+    psi = [1 / temperature, 0.0, -1 / temperature]
+    expected = psi[0] - math.log(sum(math.exp(p) for p in psi) / 3)
+    got = info_nce(query, positive, negatives, temperature)
+    assert got.shape == (1,)
+    assert got.item() == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("temperature", [0.004, 0.1, 1.0])
+def test_info_nce_never_exceeds_log_k(temperature):
+    g = torch.Generator().manual_seed(1)
+    query = torch.randn(64, 10, generator=g)
+    negatives = torch.randn(64, 15, 10, generator=g)
+    for positive in (query.clone(), torch.randn(64, 10, generator=g)):
+        estimate = info_nce(query, positive, negatives, temperature)
+        assert (estimate <= math.log(16) + 1e-5).all()
+    # The ceiling is reached when the positive dominates.
+    assert info_nce(query, query, -query[:, None].expand(-1, 15, -1), 0.01).min() == pytest.approx(
+        math.log(16), abs=1e-4
+    )
+
+
+def test_info_nce_symmetric_under_permuting_negatives():
+    g = torch.Generator().manual_seed(2)
+    query, positive = torch.randn(16, 10, generator=g), torch.randn(16, 10, generator=g)
+    negatives = torch.randn(16, 9, 10, generator=g)
+    permuted = negatives[:, torch.randperm(9, generator=g)]
+    assert torch.allclose(
+        info_nce(query, positive, negatives, 0.1), info_nce(query, positive, permuted, 0.1), atol=1e-6
+    )
+    with pytest.raises(ValueError, match="temperature"):
+        info_nce(query, positive, negatives, 0.0)
+
+
+# ------------------------------------------------------------------ decomposed InfoNCE
+
+
+def make_infonce(num_contexts: int) -> DecomposedInfoNCELoss:
+    torch.manual_seed(0)
+    return DecomposedInfoNCELoss(
+        ContextEncoder(OBS, ACT, H, num_contexts=num_contexts), TrajectoryEncoder(OBS, ACT)
+    )
+
+
+def test_decomposed_infonce_is_eq6():
+    loss = make_infonce(num_contexts=3)
+    batch = make_batch()
+    out = loss(batch)
+    context = loss.context_encoder.module(batch["history"], batch["history_mask"])
+    trajectory = loss.context_trajectory_terms(context, batch)  # [B, N]
+    cross = loss.cross_context_terms(context, batch)  # [B, N, N]
+    assert torch.equal(torch.diagonal(cross, dim1=-2, dim2=-1), torch.zeros(8, 3))
+    expected = -(trajectory.sum(-1) - cross.sum((-2, -1))).mean()
+    assert out["loss_infonce"].item() == pytest.approx(expected.item(), rel=1e-5)
+    assert out["infonce_trajectory"].shape == (3,)
+    assert out["infonce_cross"].shape == (3, 3)
+    assert out["log_k"].item() == pytest.approx(math.log(NEG + 1))
+    assert (out["infonce_trajectory"] <= out["log_k"] + 1e-5).all()
+    # A cross term by hand: head 0 vs head 2.
+    same = loss.context_encoder.module(batch["same_episode", "history"], batch["same_episode", "history_mask"])
+    others = loss.context_encoder.module(
+        batch["other_episodes", "history"], batch["other_episodes", "history_mask"]
+    )
+    by_hand = info_nce(context[:, 0], same[:, 2], others[:, :, 2], 0.1)
+    assert torch.allclose(cross[:, 0, 2], by_hand, atol=1e-6)
+
+
+def test_one_context_reduces_to_mino():
+    loss = make_infonce(num_contexts=1)
+    batch = make_batch()
+    del batch["same_episode"], batch["other_episodes"]  # MINO needs no c_j pairs
+    out = loss(batch)
+    context = loss.context_encoder.module(batch["history"], batch["history_mask"])
+    positive = loss.trajectory_encoder.module(batch["positive", "history"], batch["positive", "history_mask"])
+    negatives = loss.trajectory_encoder.module(
+        batch["negatives", "history"], batch["negatives", "history_mask"]
+    )
+    mino = -info_nce(context[:, 0], positive, negatives, 0.004).mean()
+    assert out["loss_infonce"].item() == pytest.approx(mino.item(), rel=1e-5)
+    assert out["infonce_cross_sum"].item() == 0.0
+    preset = get_preset("mino")
+    assert preset.num_contexts == 1 and preset.use_infonce
+
+
+def grads_of(module) -> list[bool]:
+    return [p.grad is not None and bool(p.grad.abs().sum() > 0) for p in module.parameters()]
+
+
+def test_gradients_reach_only_the_parameters_they_should():
+    model = build_context_model("domino", OBS, ACT, num_confounders=2)
+    batch = make_batch()
+    out = model.loss(batch)
+
+    out["loss_infonce"].backward(retain_graph=True)
+    assert all(grads_of(model.context_encoder))
+    assert all(grads_of(model.trajectory_encoder))
+    assert not any(grads_of(model.dynamics))
+
+    for module in (model.context_encoder, model.trajectory_encoder, model.dynamics):
+        module.zero_grad(set_to_none=True)
+    out["loss_prediction"].backward()
+    assert any(grads_of(model.context_encoder))
+    assert any(grads_of(model.dynamics))
+    assert not any(grads_of(model.trajectory_encoder))
+
+
+# ------------------------------------------------------------------ prediction loss
+
+
+def constant_head_dynamics(values: list[float]) -> ContextualDynamics:
+    """Head k predicts the normalised change ``values[k]`` everywhere, with unit variance."""
+    dynamics = ContextualDynamics(OBS, ACT, context_size=10, context_mode="input", num_heads=len(values))
+    heads = dynamics.module.core.heads
+    with torch.no_grad():
+        heads.weight.zero_()
+        out = heads.bias.view(len(values), 2, OBS)
+        out[:, 0] = torch.tensor(values)[:, None]
+        out[:, 1] = 0.0  # raw log-variance 0
+    return dynamics
+
+
+@pytest.mark.parametrize("best", [0, 1, 2])
+def test_multiple_choice_trains_only_the_lowest_error_head(best):
+    values = [-1.0, 0.0, 1.0]
+    dynamics = constant_head_dynamics(values)
+    encoder = ContextEncoder(OBS, ACT, H, num_contexts=1)
+    loss = PredictionLoss(dynamics, encoder, multiple_choice=True, log_var_penalty=0.0)
+    batch = make_batch()
+    # Targets equal to head `best`'s prediction: normalised delta = values[best].
+    batch["window", "next_observation"] = batch["window", "observation"] + values[best]
+    out = loss(batch)
+    expected = torch.zeros(3)
+    expected[best] = 1.0
+    assert torch.equal(out["chosen_head_histogram"], expected)
+    assert out["prediction_mse_per_head"].argmin().item() == best
+    out["loss_prediction"].backward()
+    bias_grad = dynamics.module.core.heads.bias.grad.view(3, 2, OBS)
+    for head in range(3):
+        assert bool(bias_grad[head].abs().sum() > 0) == (head == best)
+
+    # All-heads mode trains every head.
+    dynamics.zero_grad(set_to_none=True)
+    loss.multiple_choice = False
+    loss(batch)["loss_prediction"].backward()
+    assert (dynamics.module.core.heads.bias.grad.view(3, 2, OBS).abs().sum((-2, -1)) > 0).all()
+
+
+def test_prediction_loss_uses_the_history_context():
+    model = build_context_model("cadm", OBS, ACT, num_confounders=2)
+    batch = make_batch()
+    base = model.loss.prediction_loss(batch)["loss_prediction"]
+    batch["history"] = batch["history"] + 1.0
+    assert model.loss.prediction_loss(batch)["loss_prediction"] != base
+    with pytest.raises(ValueError, match="needs a context_encoder"):
+        PredictionLoss(ContextualDynamics(OBS, ACT, context_size=10))
+
+
+def test_set_keys_renames_and_forwards():
+    model = build_context_model("mino", OBS, ACT, num_confounders=2)
+    batch = make_batch()
+    batch.rename_key_("history", "past")
+    batch.rename_key_("history_mask", "past_mask")
+    model.loss.set_keys(history="past", history_mask="past_mask")
+    assert model.loss.infonce_loss.tensor_keys.history == "past"
+    assert model.loss.prediction_loss.tensor_keys.history_mask == "past_mask"
+    out = model.loss(batch)
+    assert torch.isfinite(out["loss_prediction"]) and torch.isfinite(out["loss_infonce"])
+
+
+# ------------------------------------------------------------------ presets
+
+
+def test_presets_are_configurations_of_the_same_classes():
+    table = {
+        name: (p.num_contexts, p.context_mode, p.num_heads, p.multiple_choice, p.use_infonce)
+        for name, p in PRESETS.items()
+    }
+    assert table == {
+        "domino": (-1, "input", 3, True, True),
+        "mino": (1, "input", 3, True, True),
+        "tmcl": (1, "heads", 3, True, False),
+        "cadm": (1, "input", 1, False, False),
+        "none": (0, "none", 1, False, False),
+    }
+    batch = make_batch()
+    for name in PRESETS:
+        model = build_context_model(name, OBS, ACT, num_confounders=3)
+        out = model.loss(batch)
+        assert type(model.dynamics) is ContextualDynamics
+        assert ("loss_infonce" in out.keys()) == PRESETS[name].use_infonce
+        if model.context_encoder is not None:
+            assert model.context_encoder.num_contexts == (3 if name == "domino" else 1)
+    assert build_context_model("none", OBS, ACT, 3).context_encoder is None
+    with pytest.raises(ValueError, match="unknown preset 'pets'"):
+        get_preset("pets")

@@ -117,7 +117,9 @@ def test_decomposed_infonce_is_eq6():
     assert out["log_k"].item() == pytest.approx(math.log(NEG + 1))
     assert (out["infonce_trajectory"] <= out["log_k"] + 1e-5).all()
     # A cross term by hand: head 0 vs head 2.
-    same = loss.context_encoder.module(batch["same_episode", "history"], batch["same_episode", "history_mask"])
+    same = loss.context_encoder.module(
+        batch["same_episode", "history"], batch["same_episode", "history_mask"]
+    )
     others = loss.context_encoder.module(
         batch["other_episodes", "history"], batch["other_episodes", "history_mask"]
     )
@@ -247,7 +249,7 @@ def test_presets_are_configurations_of_the_same_classes():
         model = build_context_model(name, OBS, ACT, num_confounders=3)
         out = model.loss(batch)
         assert type(model.dynamics) is ContextualDynamics
-        assert ("loss_infonce" in out.keys()) == PRESETS[name].use_infonce
+        assert ("loss_infonce" in out) == PRESETS[name].use_infonce
         if model.context_encoder is not None:
             assert model.context_encoder.num_contexts == (3 if name == "domino" else 1)
     assert build_context_model("none", OBS, ACT, 3).context_encoder is None

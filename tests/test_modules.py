@@ -57,21 +57,17 @@ def test_masked_slots_do_not_change_the_context():
     assert not torch.allclose(encoder.module(history, mask), encoder.module(changed, mask))
 
 
-def test_trajectory_encoder_any_length_and_mask():
-    encoder = TrajectoryEncoder(OBS, ACT, context_dim=10)
-    for length in (5, 10, 20):
-        segment, mask = histories(history_len=length)
-        out = encoder.module(segment, mask)
-        assert out.shape == (6, 10)
-        garbage = segment.clone()
-        garbage[~mask] = -50.0
-        assert torch.allclose(out, encoder.module(garbage, mask))
+def test_trajectory_encoder_shapes_and_mask():
+    encoder = TrajectoryEncoder(OBS, ACT, segment_len=H, context_dim=10)
     segment, mask = histories()
-    assert encoder.module(segment[:, None].expand(-1, 4, -1, -1), mask[:, None].expand(-1, 4, -1)).shape == (
-        6,
-        4,
-        10,
-    )
+    out = encoder.module(segment, mask)
+    assert out.shape == (6, 10)
+    garbage = segment.clone()
+    garbage[~mask] = -50.0
+    assert torch.allclose(out, encoder.module(garbage, mask))
+    many = encoder.module(segment[:, None].expand(-1, 4, -1, -1), mask[:, None].expand(-1, 4, -1))
+    assert many.shape == (6, 4, 10)
+    assert torch.allclose(many[:, 0], out, atol=1e-6)
 
 
 def test_normalizer_zero_variance_is_finite_and_saved():

@@ -111,7 +111,7 @@ def build_context_model(
     trajectory_encoder = None
     infonce = None
     if preset.use_infonce:
-        trajectory_encoder = TrajectoryEncoder(obs_dim, act_dim, context_dim)
+        trajectory_encoder = TrajectoryEncoder(obs_dim, act_dim, history_len, context_dim)
         infonce = DecomposedInfoNCELoss(
             encoder, trajectory_encoder, trajectory_temperature, context_temperature
         )

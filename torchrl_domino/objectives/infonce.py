@@ -27,6 +27,13 @@ class DecomposedInfoNCELoss(LossModule):
       another history from the same episode; the negatives are ``c_j⁻`` from other episodes.
       Temperature 0.1. Minimising it pushes the heads apart (disentanglement).
 
+    ``cross_floor``: the cross terms estimate mutual informations, which are never negative, but the
+    InfoNCE estimate can be driven far below zero (down to about ``−2/τ``) by making ``c_j⁺`` *less*
+    similar to ``c_i`` than the negatives are — a degenerate optimum that swamps every other term (seen
+    on Pendulum: ``Σ I(c_i; c_j) ≈ −34`` nats while ``Σ I(c_i; T) ≈ 1.3``). With ``cross_floor=0.0``
+    each batch-mean cross estimate is clamped at 0 from below: minimising it then means driving the
+    heads to independence, not beyond. ``None`` keeps the paper's unclamped formula.
+
     With ``num_contexts = 1`` there are no cross terms: the loss is MINO's ``−I_NCE(c; T)``, and the
     ``same_episode``/``other_episodes`` entries are not read.
 
@@ -62,6 +69,7 @@ class DecomposedInfoNCELoss(LossModule):
         trajectory_encoder: TrajectoryEncoder,
         trajectory_temperature: float = 0.004,
         context_temperature: float = 0.1,
+        cross_floor: float | None = None,
         reduction: str = "mean",
     ) -> None:
         super().__init__()
@@ -74,6 +82,7 @@ class DecomposedInfoNCELoss(LossModule):
         self.trajectory_encoder = trajectory_encoder
         self.trajectory_temperature = trajectory_temperature
         self.context_temperature = context_temperature
+        self.cross_floor = cross_floor
         self.reduction = reduction
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -119,15 +128,18 @@ class DecomposedInfoNCELoss(LossModule):
         context = self._encode_context(tensordict, "history")  # [B, N, m]
         trajectory = self.context_trajectory_terms(context, tensordict)  # [B, N]
         num_candidates = tensordict.get(self.tensor_keys.negatives).shape[1] + 1
-        objective = trajectory.sum(-1)
+        loss = _reduce(-trajectory.sum(-1), self.reduction)
         if context.shape[1] > 1:
             cross = self.cross_context_terms(context, tensordict)
-            objective = objective - cross.sum((-2, -1))
+            if self.cross_floor is None:
+                loss = loss + _reduce(cross.sum((-2, -1)), self.reduction)
+            else:
+                loss = loss + cross.mean(0).clamp_min(self.cross_floor).sum()
         else:
             cross = context.new_zeros(context.shape[0], 1, 1)
         return TensorDict(
             {
-                "loss_infonce": _reduce(-objective, self.reduction),
+                "loss_infonce": loss,
                 "infonce_trajectory": trajectory.detach().mean(0),
                 "infonce_cross": cross.detach().mean(0),
                 "infonce_cross_sum": cross.detach().sum((-2, -1)).mean(),

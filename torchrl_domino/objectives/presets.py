@@ -87,6 +87,7 @@ def build_context_model(
     ensemble_size: int = 1,
     trajectory_temperature: float = 0.004,
     context_temperature: float = 0.1,
+    cross_floor: float | None = None,
     infonce_weight: float = 1.0,
 ) -> ContextModel:
     """Builds encoder, trajectory encoder, dynamics and loss for ``preset`` (paper defaults)."""
@@ -113,7 +114,7 @@ def build_context_model(
     if preset.use_infonce:
         trajectory_encoder = TrajectoryEncoder(obs_dim, act_dim, history_len, context_dim)
         infonce = DecomposedInfoNCELoss(
-            encoder, trajectory_encoder, trajectory_temperature, context_temperature
+            encoder, trajectory_encoder, trajectory_temperature, context_temperature, cross_floor
         )
     loss = DominoLoss(prediction, infonce, infonce_weight=infonce_weight)
     return ContextModel(preset, encoder, trajectory_encoder, dynamics, loss)

@@ -1,0 +1,153 @@
+"""How much of the confounders does a learned context hold? Linear probes on contexts.
+
+A probe is a ridge regression from a context (one head, or all heads flattened) to the true
+confounders, fitted on the contexts of training episodes and scored (R², per confounder) on held-out
+episodes. It is how the learning test checks that the encoder learned something, and how
+``benchmarks/disentanglement.py`` measures which head tracks which confounder (the paper's claim that
+each disentangled context vector follows one confounder, Sec. 5.4).
+
+The helpers also cover the experiment around the probe: collect random-action episodes through the
+project's own pipeline (``GymEnv`` + ``ConfounderSampler``, a TorchRL ``Collector``, a replay buffer),
+and train a preset's encoder and dynamics on ``ContextBatchSampler`` batches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import GymEnv, TransformedEnv
+from torchrl.envs.utils import RandomPolicy
+from tqdm import tqdm
+
+from torchrl_domino import keys
+from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.modules import ContextEncoder
+from torchrl_domino.objectives import ContextModel
+from torchrl_domino.transforms import ConfounderSampler, rebuild_history
+
+
+def collect_random_episodes(
+    env_id: str, num_episodes: int, episode_len: int, split: str = "train", seed: int = 0
+) -> TensorDictBase:
+    """``num_episodes`` random-action episodes as one flat ``[num_episodes · episode_len]`` tensordict.
+
+    Collected with a TorchRL ``Collector`` over ``GymEnv`` + ``ConfounderSampler(split)``; the steps
+    carry ``setting_id``, ``confounders`` and ``("collector", "traj_ids")``.
+    """
+    env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), ConfounderSampler(split=split))
+    env.set_seed(seed)
+    torch.manual_seed(seed)
+    frames = num_episodes * episode_len
+    collector = Collector(
+        env, RandomPolicy(env.action_spec), frames_per_batch=frames, total_frames=frames
+    )
+    data = next(iter(collector)).reshape(-1)
+    collector.shutdown()
+    return data
+
+
+def replay_buffer_of(data: TensorDictBase) -> TensorDictReplayBuffer:
+    """A TorchRL replay buffer holding exactly the flat steps ``data`` ``[N]``."""
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(data.shape[0]))
+    buffer.extend(data)
+    return buffer
+
+
+def fit_normalizers(model: ContextModel, data: TensorDictBase, history_len: int) -> None:
+    """Fits every normaliser of ``model`` on the stored steps ``data`` ``[N]``."""
+    obs, action, next_obs = data[keys.OBSERVATION], data[keys.ACTION], data["next", keys.OBSERVATION]
+    model.dynamics.fit_normalizers(obs, action, next_obs)
+    history, mask = rebuild_history(data, history_len)
+    for encoder in (model.context_encoder, model.trajectory_encoder):
+        if encoder is not None:
+            encoder.fit_normalizer(history, mask)
+
+
+def train_context_model(
+    model: ContextModel,
+    sampler: ContextBatchSampler,
+    steps: int,
+    lr: float = 1e-3,
+    progress: bool = True,
+) -> dict[str, float]:
+    """``steps`` Adam steps on the sum of ``model.loss``'s ``loss_*`` entries; returns the last ones."""
+    optimizer = torch.optim.Adam(model.loss.parameters(), lr=lr)
+    last: dict[str, float] = {}
+    for _ in tqdm(range(steps), desc=f"training {model.preset.name}", disable=not progress):
+        out = model.loss(sampler.sample())
+        loss = sum(value for key, value in out.items() if key.startswith("loss_"))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        last = {k: float(v.detach()) for k, v in out.items() if k.startswith("loss_")}
+    return last
+
+
+@torch.no_grad()
+def episode_contexts(
+    encoder: ContextEncoder, data: TensorDictBase, history_len: int, stride: int = 5
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Contexts ``[M, N, m]`` of full histories every ``stride`` steps, their confounders ``[M, n]``
+    and trajectory ids ``[M]``, from flat stored steps ``data`` ``[S]``."""
+    history, mask = rebuild_history(data, history_len)
+    full = mask.all(-1)
+    step = torch.arange(data.shape[0])
+    chosen = full & (step % stride == 0)
+    context = encoder.module(history[chosen], mask[chosen])
+    return context, data[keys.CONFOUNDERS][chosen], data[keys.TRAJ_IDS][chosen]
+
+
+def ridge_r2(
+    train_x: Tensor,
+    train_y: Tensor,
+    test_x: Tensor,
+    test_y: Tensor,
+    ridge: float = 1.0,
+) -> Tensor:
+    """R² per target ``[n]`` of a ridge regression fitted on ``train`` and scored on ``test``.
+
+    Features are standardised with the training statistics; the intercept is not penalised.
+    """
+    mean, std = train_x.mean(0), train_x.std(0).clamp_min(1e-6)
+    train_x, test_x = (train_x - mean) / std, (test_x - mean) / std
+    target_mean = train_y.mean(0)
+    gram = train_x.T @ train_x + ridge * torch.eye(train_x.shape[1], dtype=train_x.dtype)
+    weights = torch.linalg.solve(gram, train_x.T @ (train_y - target_mean))
+    residual = test_x @ weights + target_mean - test_y
+    total = (test_y - test_y.mean(0)).pow(2).sum(0)
+    return 1 - residual.pow(2).sum(0) / total
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """R² per confounder, for all heads together and for each head alone (``[N, n]``)."""
+
+    names: tuple[str, ...]
+    all_heads: Tensor
+    per_head: Tensor
+
+
+def probe_contexts(
+    encoder: ContextEncoder,
+    train_data: TensorDictBase,
+    test_data: TensorDictBase,
+    names: tuple[str, ...],
+    history_len: int,
+    ridge: float = 1.0,
+) -> ProbeResult:
+    """Fits probes on ``train_data``'s contexts and scores them on ``test_data``'s episodes."""
+    train_c, train_y, _ = episode_contexts(encoder, train_data, history_len)
+    test_c, test_y, _ = episode_contexts(encoder, test_data, history_len)
+    all_heads = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y, ridge)
+    per_head = torch.stack(
+        [
+            ridge_r2(train_c[:, i], train_y, test_c[:, i], test_y, ridge)
+            for i in range(train_c.shape[1])
+        ]
+    )
+    return ProbeResult(names, all_heads, per_head)

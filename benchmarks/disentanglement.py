@@ -18,23 +18,11 @@ from __future__ import annotations
 
 import argparse
 
-import torch
-
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.data import ContextBatchSampler
-from torchrl_domino.objectives import build_context_model
-from torchrl_domino.probing import (
-    ProbeResult,
-    collect_random_episodes,
-    fit_normalizers,
-    probe_contexts,
-    replay_buffer_of,
-    train_context_model,
-)
+from torchrl_domino.probing import ProbeResult, collect_random_episodes, train_and_probe
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
 NAMES = ("mass", "length")
-HISTORY_LEN = 10
 
 
 def format_matrix(result: ProbeResult) -> str:
@@ -46,22 +34,6 @@ def format_matrix(result: ProbeResult) -> str:
     return "\n".join(rows)
 
 
-def run_variant(cross_floor: float | None, train_data, test_data, steps: int, seed: int) -> ProbeResult:
-    torch.manual_seed(seed)
-    model = build_context_model("domino", 3, 1, num_confounders=2, cross_floor=cross_floor)
-    fit_normalizers(model, train_data, HISTORY_LEN)
-    sampler = ContextBatchSampler(
-        replay_buffer_of(train_data),
-        history_len=HISTORY_LEN,
-        num_negatives=7,
-        batch_size=128,
-        generator=torch.Generator().manual_seed(seed),
-    )
-    losses = train_context_model(model, sampler, steps)
-    print(f"cross_floor={cross_floor}: last losses {losses}")
-    return probe_contexts(model.context_encoder, train_data, test_data, NAMES, HISTORY_LEN)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2400)
@@ -71,10 +43,13 @@ def main() -> None:
     steps = 600 if args.quick else args.steps
     train_data = collect_random_episodes(ENV_ID, 120, 80, seed=args.seed)
     test_data = collect_random_episodes(ENV_ID, 40, 80, seed=args.seed + 1)
-    results = {
-        f"cross_floor={floor}": run_variant(floor, train_data, test_data, steps, args.seed)
-        for floor in (None, 0.0)
-    }
+    results = {}
+    for floor in (None, 0.0):
+        experiment = train_and_probe(
+            train_data, test_data, NAMES, 3, 1, steps, seed=args.seed, cross_floor=floor
+        )
+        print(f"cross_floor={floor}: last losses {experiment.last_losses}")
+        results[f"cross_floor={floor}"] = experiment.trained
     for variant, result in results.items():
         print(f"\nheld-out R² of a ridge probe, {variant} ({steps} steps):")
         print(format_matrix(result))

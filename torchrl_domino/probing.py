@@ -27,7 +27,7 @@ from tqdm import tqdm
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.modules import ContextEncoder
-from torchrl_domino.objectives import ContextModel
+from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.transforms import ConfounderSampler, rebuild_history
 
 
@@ -151,3 +151,47 @@ def probe_contexts(
         ]
     )
     return ProbeResult(names, all_heads, per_head)
+
+
+@dataclass(frozen=True)
+class ProbeExperiment:
+    """A preset trained on ``train_data`` and probed on held-out episodes, before and after."""
+
+    untrained: ProbeResult
+    trained: ProbeResult
+    last_losses: dict[str, float]
+
+
+def train_and_probe(
+    train_data: TensorDictBase,
+    test_data: TensorDictBase,
+    names: tuple[str, ...],
+    obs_dim: int,
+    act_dim: int,
+    steps: int,
+    preset: str = "domino",
+    history_len: int = 10,
+    batch_size: int = 128,
+    num_negatives: int = 7,
+    seed: int = 0,
+    progress: bool = True,
+    **model_kwargs,
+) -> ProbeExperiment:
+    """Builds ``preset``, probes its untrained encoder, trains ``steps`` steps, probes again.
+
+    ``model_kwargs`` go to :func:`~torchrl_domino.objectives.build_context_model` (e.g. ``cross_floor``).
+    """
+    torch.manual_seed(seed)
+    model = build_context_model(preset, obs_dim, act_dim, len(names), history_len, **model_kwargs)
+    fit_normalizers(model, train_data, history_len)
+    untrained = probe_contexts(model.context_encoder, train_data, test_data, names, history_len)
+    sampler = ContextBatchSampler(
+        replay_buffer_of(train_data),
+        history_len=history_len,
+        num_negatives=num_negatives,
+        batch_size=batch_size,
+        generator=torch.Generator().manual_seed(seed),
+    )
+    losses = train_context_model(model, sampler, steps, progress=progress)
+    trained = probe_contexts(model.context_encoder, train_data, test_data, names, history_len)
+    return ProbeExperiment(untrained, trained, losses)

@@ -5,10 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from tensordict import TensorDict, TensorDictBase
-from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
-from torchrl_domino import keys
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
 from torchrl_domino.objectives.prediction import PredictionLoss
 
@@ -25,20 +23,8 @@ class DominoLoss(LossModule):
     """
 
     @dataclass
-    class _AcceptedKeys:
-        history: NestedKey = keys.HISTORY
-        history_mask: NestedKey = keys.HISTORY_MASK
-        observation: NestedKey = (keys.WINDOW, keys.OBSERVATION)
-        action: NestedKey = (keys.WINDOW, keys.ACTION)
-        next_observation: NestedKey = (keys.WINDOW, keys.NEXT_OBSERVATION)
-        positive: NestedKey = (keys.POSITIVE, keys.HISTORY)
-        positive_mask: NestedKey = (keys.POSITIVE, keys.HISTORY_MASK)
-        negatives: NestedKey = (keys.NEGATIVES, keys.HISTORY)
-        negatives_mask: NestedKey = (keys.NEGATIVES, keys.HISTORY_MASK)
-        same_episode: NestedKey = (keys.SAME_EPISODE, keys.HISTORY)
-        same_episode_mask: NestedKey = (keys.SAME_EPISODE, keys.HISTORY_MASK)
-        other_episodes: NestedKey = (keys.OTHER_EPISODES, keys.HISTORY)
-        other_episodes_mask: NestedKey = (keys.OTHER_EPISODES, keys.HISTORY_MASK)
+    class _AcceptedKeys(PredictionLoss._AcceptedKeys, DecomposedInfoNCELoss._AcceptedKeys):
+        """The keys of both terms (their union)."""
 
     default_keys = _AcceptedKeys
 

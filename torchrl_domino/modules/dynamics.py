@@ -225,14 +225,24 @@ class ContextualDynamics(TensorDictModule):
         """The training target: ``(s' − s − mean) / std``, ``[*, o]``."""
         return self.module.delta_normalizer(next_observation - observation)
 
+    def predict_delta(
+        self, observation: Tensor, action: Tensor, context: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """Mean and variance of the state change ``s' − s`` in state units, ``[*, E, K, o]`` each.
+
+        This is the interface a planner needs; anything with ``predict_delta``, ``num_heads`` and
+        ``ensemble_size`` can stand in for the learned model (a known model, in tests).
+        """
+        mean, log_var = self.module(observation, action, context)
+        normalizer = self.module.delta_normalizer
+        return normalizer.inverse(mean), log_var.exp() * normalizer.std**2
+
     def predict(
         self, observation: Tensor, action: Tensor, context: Tensor | None = None
     ) -> tuple[Tensor, Tensor]:
         """Mean and variance of the next state in state units, ``[*, E, K, o]`` each."""
-        mean, log_var = self.module(observation, action, context)
-        std = self.module.delta_normalizer.std
-        delta = self.module.delta_normalizer.inverse(mean)
-        return observation.unsqueeze(-2).unsqueeze(-2) + delta, log_var.exp() * std**2
+        delta, var = self.predict_delta(observation, action, context)
+        return observation.unsqueeze(-2).unsqueeze(-2) + delta, var
 
     def log_var_bound_penalty(self) -> Tensor:
         return self.module.log_var_bound_penalty()

@@ -1,0 +1,186 @@
+"""CEMPlanner: reaches a goal on a known model, beats random actions, bounds, warm start, heads,
+batching, and running as a Collector policy on a domino env."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
+
+import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.modules import ContextualDynamics
+from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+
+DIM, H = 2, 4
+GOAL = torch.tensor([1.0, -0.5])
+DT = 0.1
+
+
+class PointMass(nn.Module):
+    """Known dynamics ``s' = s + gain_k · dt · a`` for head k, in the interface of ContextualDynamics."""
+
+    ensemble_size = 1
+
+    def __init__(self, gains: tuple[float, ...] = (1.0,)) -> None:
+        super().__init__()
+        self.register_buffer("gains", torch.tensor(gains))
+
+    @property
+    def num_heads(self) -> int:
+        return len(self.gains)
+
+    def predict_delta(self, obs, action, context=None):
+        delta = DT * action[..., None, None, :] * self.gains[:, None]  # [*, 1, K, o]
+        return delta, torch.zeros_like(delta)
+
+
+def distance_reward(obs, action, next_obs):
+    return -(next_obs - GOAL).norm(dim=-1)
+
+
+def make_planner(model=None, **kwargs) -> CEMPlanner:
+    defaults = {"horizon": 10, "population": 100, "num_elites": 20, "iterations": 4}
+    return CEMPlanner(
+        model or PointMass(),
+        distance_reward,
+        action_low=-torch.ones(DIM),
+        action_high=torch.ones(DIM),
+        generator=torch.Generator().manual_seed(0),
+        **{**defaults, **kwargs},
+    )
+
+
+def state_td(obs: torch.Tensor, history: torch.Tensor | None = None, mask=None) -> TensorDict:
+    batch = obs.shape[0]
+    if history is None:
+        history = torch.zeros(batch, H, 3 * DIM)
+        mask = torch.zeros(batch, H, dtype=torch.bool)
+    return TensorDict({"observation": obs, "history": history, "history_mask": mask}, [batch])
+
+
+def run_episode(policy, steps: int = 40) -> tuple[torch.Tensor, float]:
+    obs = torch.zeros(1, DIM)
+    history = torch.zeros(1, H, 3 * DIM)
+    mask = torch.zeros(1, H, dtype=torch.bool)
+    total = 0.0
+    for _ in range(steps):
+        action = policy(state_td(obs, history, mask))["action"]
+        assert ((action >= -1) & (action <= 1)).all()
+        nxt = obs + DT * action
+        total += float(distance_reward(obs, action, nxt))
+        transition = torch.cat([obs, action, nxt - obs], -1)[:, None]
+        history = torch.cat([history[:, 1:], transition], 1)
+        mask = torch.cat([mask[:, 1:], torch.ones(1, 1, dtype=torch.bool)], 1)
+        obs = nxt
+    return obs, total
+
+
+def random_policy(td):
+    return td.set("action", torch.rand(td.batch_size[0], DIM) * 2 - 1)
+
+
+def test_reaches_the_goal_and_beats_random_actions():
+    torch.manual_seed(0)
+    final, planned_return = run_episode(make_planner())
+    assert (final[0] - GOAL).norm() < 0.1
+    _, random_return = run_episode(random_policy)
+    assert planned_return > random_return + 10.0
+
+
+def test_actions_stay_inside_the_bounds():
+    planner = CEMPlanner(
+        PointMass(), lambda o, a, n: n.sum(-1) * 100, torch.tensor([-0.3, 0.0]), torch.tensor([0.2, 0.5]),
+        horizon=5, population=50, num_elites=10, iterations=3,
+    )
+    action = planner(state_td(torch.zeros(7, DIM)))["action"]
+    assert (action >= torch.tensor([-0.3, 0.0])).all() and (action <= torch.tensor([0.2, 0.5])).all()
+
+
+def test_warm_start_shift_and_reset_only_for_new_episodes():
+    planner = make_planner()
+    obs = torch.zeros(2, DIM)
+    planner(state_td(obs))
+    stored = planner._plan_mean.clone()
+    middle = torch.zeros(DIM)
+    assert torch.equal(stored[:, -1], middle.expand(2, -1))
+    # env 0 continues (history present), env 1 starts a new episode (empty history).
+    history = torch.zeros(2, H, 3 * DIM)
+    mask = torch.tensor([[False, False, False, True], [False] * H])
+    initial = planner._initial_mean(2, new_episode=~mask.any(-1))
+    assert torch.equal(initial[0], stored[0])
+    assert torch.equal(initial[1], middle.expand(planner.horizon, -1))
+    planner(state_td(obs, history, mask))
+
+
+def test_adaptive_selection_picks_the_lowest_error_head():
+    model = PointMass(gains=(0.5, 1.0, 2.0))  # the real system has gain 1
+    planner = make_planner(model)
+    obs = torch.zeros(3, H, DIM)
+    action = torch.rand(3, H, DIM) * 2 - 1
+    history = torch.cat([obs, action, DT * action], -1)
+    mask = torch.ones(3, H, dtype=torch.bool)
+    assert planner.select_heads(history, mask, None).tolist() == [1, 1, 1]
+    history[2, :, -DIM:] = DT * 2.0 * action[2]  # env 2 behaves like head 2
+    mask[1] = False  # env 1 has no history yet: a random head
+    heads = planner.select_heads(history, mask, None)
+    assert heads[0] == 1 and heads[2] == 2 and 0 <= heads[1] < 3
+
+
+def test_batched_call_equals_separate_calls_with_the_same_noise(monkeypatch):
+    planner = make_planner()
+    generator = torch.Generator().manual_seed(3)
+    base = torch.randn(1, planner.population, planner.horizon, DIM, generator=generator)
+    monkeypatch.setattr(planner, "_sample_noise", lambda shape, like: base.expand(shape[0], -1, -1, -1))
+    obs = torch.tensor([[0.0, 0.0], [2.0, 1.0]])
+    batched = planner(state_td(obs))["action"]
+    separate = []
+    for row in obs:
+        planner.reset_plans()
+        separate.append(planner(state_td(row[None]))["action"])
+    assert torch.allclose(batched, torch.cat(separate), atol=1e-6)
+
+
+def test_done_fn_stops_reward_after_termination():
+    planner = make_planner(done_fn=lambda next_obs: next_obs[..., 0] > 0.05)
+    actions = torch.ones(1, 1, planner.horizon, DIM)
+    with_done = planner._returns(torch.zeros(1, DIM), None, None, actions)
+    planner.done_fn = None
+    without = planner._returns(torch.zeros(1, DIM), None, None, actions)
+    assert with_done > without  # the (negative) rewards after the predicted termination are dropped
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="num_elites=300"):
+        make_planner(num_elites=300, population=200)
+    with pytest.raises(ValueError, match="low < high"):
+        CEMPlanner(PointMass(), distance_reward, torch.ones(2), torch.zeros(2))
+
+
+def test_runs_as_a_collector_policy_on_a_domino_env():
+    env = TransformedEnv(
+        GymEnv("domino_envs/Pendulum-m-l-v0", max_episode_steps=20),
+        Compose(ConfounderSampler(split="test"), DoubleToFloat(), HistoryStack(history_len=10)),
+    )
+    dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=3)
+    planner = CEMPlanner(
+        dynamics,
+        env.base_env._env.unwrapped.reward_fn,
+        env.action_spec.space.low,
+        env.action_spec.space.high,
+        horizon=5,
+        population=20,
+        num_elites=5,
+        iterations=2,
+    )
+    collector = Collector(
+        env, planner, frames_per_batch=25, total_frames=25, auto_register_policy_transforms=False
+    )
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch["action"].shape == (25, 1)
+    assert (batch["action"].abs() <= 2.0).all()
+    assert batch["next", "done"].any()  # crossed an episode boundary (20-step episodes)

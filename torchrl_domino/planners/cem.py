@@ -1,0 +1,266 @@
+"""A batched cross-entropy-method MPC planner with adaptive head selection (paper Sec. 4.3, App. D.1, D.4).
+
+Every action is planned through the learned contextual dynamics: candidate action sequences are drawn
+from a truncated normal, rolled out through ``f_ϕ`` under the context ``c = g_φ(τ*)``, scored with the
+env's ``reward_fn``, and the sampling distribution is refitted to the elites (CEM). The action is the
+first step of the final *mean*; the rest of the mean warm-starts the next call.
+
+Why not ``torchrl.modules.CEMPlanner``: it restarts from mean 0 / std 1 on every call (no warm start, no
+momentum, no truncated sampling, no minimum std), steps through ``EnvBase.step`` in Python for every
+horizon step and iteration, ignores terminations, and knows nothing of contexts, heads or particles.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor
+
+from torchrl_domino import keys
+from torchrl_domino.modules import ContextEncoder, ContextualDynamics
+
+RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
+DoneFn = Callable[[Tensor], Tensor]
+
+
+class CEMPlanner(TensorDictModuleBase):
+    """CEM model-predictive control through a :class:`ContextualDynamics`, as a TorchRL policy.
+
+    Reads ``observation`` ``[*B, o]``, ``history`` ``[*B, H, D]`` and ``history_mask`` ``[*B, H]`` (and
+    ``context`` ``[*B, N, m]`` when present, else it encodes it with ``context_encoder``); writes
+    ``action`` ``[*B, a]``. A TorchRL ``Collector`` takes it as its policy directly.
+
+    Args:
+        dynamics: the learned model (anything with ``predict_delta``, ``num_heads``, ``ensemble_size``).
+        reward_fn: ``r(obs, action, next_obs)``, batched (the env's ``unwrapped.reward_fn``).
+        action_low, action_high: ``[a]`` bounds; actions never leave them.
+        context_encoder: encodes ``history`` when the tensordict has no ``context``.
+        done_fn: ``done(next_obs)``; reward stops accruing after a predicted termination.
+        horizon, population, num_elites, iterations: CEM sizes (paper/prior code: 30, 200, 50, 5).
+        momentum: α in ``new = α·old + (1 − α)·elite statistic``, on mean and variance (0.1).
+        init_var: the sampling variance at the start of every call (0.25).
+        num_particles: trajectories per candidate; particle ``r`` follows ensemble member
+            ``r mod E`` and samples from its Gaussian (trajectory sampling, PETS/T-MCL). Default: 20
+            with an ensemble, else 1 (the mean prediction, deterministic).
+        adaptive: pick, per env, the head with the lowest squared error over the last
+            ``adaptive_window`` real transitions of ``history`` (T-MCL); a random head when there is no
+            history yet. ``False`` plans with the mean of the heads.
+        adaptive_window: ``N`` past transitions for the head choice (default: all of ``history``).
+        compute_dtype: e.g. ``torch.bfloat16`` to run the rollouts under autocast (faster matmuls on
+            CPUs with AVX-512 BF16); ``None`` keeps the model's dtype.
+        generator: a ``torch.Generator`` for the sampling, for repeatable plans.
+
+    Per-env state: the warm-start mean ``[B, horizon, a]`` lives in the module, indexed by env; an env
+    whose ``history_mask`` is all False (the first step of an episode, also after a partial reset) starts
+    again from the middle of the bounds. Call :meth:`reset_plans` to forget every plan.
+    """
+
+    def __init__(
+        self,
+        dynamics: ContextualDynamics,
+        reward_fn: RewardFn,
+        action_low: Tensor,
+        action_high: Tensor,
+        context_encoder: ContextEncoder | None = None,
+        done_fn: DoneFn | None = None,
+        horizon: int = 30,
+        population: int = 200,
+        num_elites: int = 50,
+        iterations: int = 5,
+        momentum: float = 0.1,
+        init_var: float = 0.25,
+        num_particles: int | None = None,
+        adaptive: bool = True,
+        adaptive_window: int | None = None,
+        compute_dtype: torch.dtype | None = None,
+        generator: torch.Generator | None = None,
+        observation_key: NestedKey = keys.OBSERVATION,
+        history_key: NestedKey = keys.HISTORY,
+        mask_key: NestedKey = keys.HISTORY_MASK,
+        context_key: NestedKey = keys.CONTEXT,
+        action_key: NestedKey = keys.ACTION,
+    ) -> None:
+        super().__init__()
+        for name, value in (
+            ("horizon", horizon),
+            ("population", population),
+            ("num_elites", num_elites),
+            ("iterations", iterations),
+        ):
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be a positive int")
+        if num_elites > population:
+            raise ValueError(f"num_elites={num_elites} must be <= population={population}")
+        if not 0.0 <= momentum < 1.0:
+            raise ValueError(f"momentum={momentum} must be in [0, 1)")
+        low, high = torch.as_tensor(action_low).float(), torch.as_tensor(action_high).float()
+        if low.shape != high.shape or not bool((low < high).all()):
+            raise ValueError(f"action bounds must have one shape and low < high; got {low} and {high}")
+        self.dynamics = dynamics
+        self.reward_fn = reward_fn
+        self.context_encoder = context_encoder
+        self.done_fn = done_fn
+        self.horizon, self.population, self.num_elites, self.iterations = (
+            horizon,
+            population,
+            num_elites,
+            iterations,
+        )
+        self.momentum, self.init_var = momentum, init_var
+        ensemble_size = getattr(dynamics, "ensemble_size", 1)
+        self.num_particles = num_particles or (20 if ensemble_size > 1 else 1)
+        self.adaptive, self.adaptive_window = adaptive, adaptive_window
+        self.compute_dtype = compute_dtype
+        self.generator = generator
+        self.register_buffer("action_low", low)
+        self.register_buffer("action_high", high)
+        self.observation_key, self.history_key, self.mask_key = observation_key, history_key, mask_key
+        self.context_key, self.action_key = context_key, action_key
+        self.in_keys = [observation_key, history_key, mask_key]
+        self.out_keys = [action_key]
+        self._plan_mean: Tensor | None = None
+
+    # -- per-env warm start ----------------------------------------------------------------------
+    def reset_plans(self) -> None:
+        """Forgets every env's warm-start plan."""
+        self._plan_mean = None
+
+    def _initial_mean(self, batch: int, new_episode: Tensor) -> Tensor:
+        middle = ((self.action_low + self.action_high) / 2).expand(batch, self.horizon, -1)
+        if self._plan_mean is None or self._plan_mean.shape[0] != batch:
+            return middle.clone()
+        return torch.where(new_episode[:, None, None], middle, self._plan_mean)
+
+    def _store_plan(self, mean: Tensor) -> None:
+        """Shifts the final mean by one step for the next call; the new last step is the middle."""
+        middle = ((self.action_low + self.action_high) / 2).expand(mean.shape[0], 1, -1)
+        self._plan_mean = torch.cat([mean[:, 1:], middle], dim=1).detach()
+
+    # -- the model ---------------------------------------------------------------------------------
+    def _delta(self, state: Tensor, action: Tensor, context: Tensor | None) -> tuple[Tensor, Tensor]:
+        return self.dynamics.predict_delta(state, action, context)
+
+    @torch.no_grad()
+    def select_heads(self, history: Tensor, mask: Tensor, context: Tensor | None) -> Tensor:
+        """Per env, the head with the lowest squared error of its predicted ``s' − s`` over the last
+        ``adaptive_window`` valid transitions of ``history`` (Appendix D.4); a random head where there
+        is no valid transition. ``[B, H, D], [B, H] -> [B]`` (long)."""
+        window = self.adaptive_window or history.shape[-2]
+        history, mask = history[:, -window:], mask[:, -window:]
+        obs_dim = (history.shape[-1] - self.action_low.shape[0]) // 2
+        state = history[..., :obs_dim]
+        action = history[..., obs_dim : history.shape[-1] - obs_dim]
+        delta = history[..., history.shape[-1] - obs_dim :]
+        if context is not None:
+            context = context.unsqueeze(1)
+        predicted, _ = self._delta(state, action, context)  # [B, W, E, K, o]
+        error = (predicted - delta[..., None, None, :]).pow(2).sum(-1).mean(-2)  # [B, W, K]
+        error = (error * mask[..., None]).sum(1)  # [B, K]
+        best = error.argmin(-1)
+        random = torch.randint(
+            error.shape[-1], best.shape, generator=self.generator, device=self._generator_device(best)
+        ).to(best.device)
+        return torch.where(mask.any(-1), best, random)
+
+    def _generator_device(self, like: Tensor) -> torch.device:
+        return self.generator.device if self.generator is not None else like.device
+
+    def _pick(self, delta: Tensor, heads: Tensor | None) -> Tensor:
+        """``[B, P, R, E, K, o]`` -> ``[B, P, R, o]``: particle r's member, the env's head."""
+        num_members = delta.shape[-3]
+        if num_members == 1:
+            delta = delta.squeeze(-3)
+        else:
+            member = torch.arange(self.num_particles, device=delta.device) % num_members
+            index = member.view(1, 1, -1, 1, 1, 1).expand(*delta.shape[:3], 1, *delta.shape[-2:])
+            delta = delta.gather(-3, index).squeeze(-3)
+        if heads is None:
+            return delta.mean(-2)
+        index = heads.view(-1, 1, 1, 1, 1).expand(*delta.shape[:3], 1, delta.shape[-1])
+        return delta.gather(-2, index).squeeze(-2)
+
+    def _returns(
+        self, obs: Tensor, context: Tensor | None, heads: Tensor | None, actions: Tensor
+    ) -> Tensor:
+        """Mean return over particles of each candidate: ``actions [B, P, T, a] -> [B, P]``."""
+        batch, population = actions.shape[:2]
+        particles = self.num_particles
+        state = obs[:, None, None, :].expand(batch, population, particles, obs.shape[-1])
+        if context is not None:
+            context = context[:, None, None]  # [B, 1, 1, N, m], broadcast by the model
+        total = state.new_zeros(batch, population, particles)
+        alive = torch.ones_like(total, dtype=torch.bool)
+        stochastic = particles > 1
+        for t in range(actions.shape[2]):
+            action = actions[:, :, None, t].expand(batch, population, particles, actions.shape[-1])
+            mean, var = self._delta(state, action, context)
+            delta = self._pick(mean, heads)
+            if stochastic:
+                device = self._generator_device(delta)
+                noise = torch.randn(delta.shape, generator=self.generator, device=device)
+                delta = delta + self._pick(var, heads).sqrt() * noise.to(delta.device, delta.dtype)
+            next_state = state + delta
+            reward = self.reward_fn(state, action, next_state)
+            total = total + (reward * alive if self.done_fn is not None else reward)
+            if self.done_fn is not None:
+                alive = alive & ~self.done_fn(next_state)
+            state = next_state
+        return total.mean(-1)
+
+    # -- CEM ----------------------------------------------------------------------------------------
+    def _sample_noise(self, shape: torch.Size, like: Tensor) -> Tensor:
+        """Standard normal truncated to [−2, 2] (so samples stay within 2σ of the mean)."""
+        noise = torch.empty(shape, device=self._generator_device(like))
+        torch.nn.init.trunc_normal_(noise, mean=0.0, std=1.0, a=-2.0, b=2.0, generator=self.generator)
+        return noise.to(like.device)
+
+    def plan(self, obs: Tensor, context: Tensor | None, heads: Tensor | None, mean: Tensor) -> Tensor:
+        """Runs the CEM iterations from ``mean [B, T, a]``; returns the final mean ``[B, T, a]``."""
+        low, high = self.action_low, self.action_high
+        var = torch.full_like(mean, self.init_var)
+        autocast = (
+            torch.autocast(obs.device.type, dtype=self.compute_dtype)
+            if self.compute_dtype is not None
+            else contextlib.nullcontext()
+        )
+        batch = mean.shape[0]
+        for _ in range(self.iterations):
+            # Cap the variance so that mean ± 2σ stays inside the bounds.
+            room = torch.minimum(mean - low, high - mean).clamp_min(0) / 2
+            std = torch.minimum(var, room.pow(2)).sqrt()
+            noise = self._sample_noise(torch.Size((batch, self.population, *mean.shape[1:])), mean)
+            candidates = (mean[:, None] + std[:, None] * noise).clamp(low, high)
+            with autocast:
+                returns = self._returns(obs, context, heads, candidates).float()
+            elite_index = returns.topk(self.num_elites, dim=1).indices  # [B, num_elites]
+            elites = candidates.gather(1, elite_index[..., None, None].expand(-1, -1, *mean.shape[1:]))
+            alpha = self.momentum
+            mean = alpha * mean + (1 - alpha) * elites.mean(1)
+            var = alpha * var + (1 - alpha) * elites.var(1, correction=0)
+        return mean
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.observation_key)
+        batch_shape = obs.shape[:-1]
+        obs = obs.reshape(-1, obs.shape[-1])
+        history = tensordict.get(self.history_key)
+        history = history.reshape(-1, *history.shape[-2:])
+        mask = tensordict.get(self.mask_key).reshape(-1, history.shape[-2])
+        context = tensordict.get(self.context_key, None)
+        if context is None and self.context_encoder is not None:
+            context = self.context_encoder.module(history, mask)
+        if context is not None:
+            context = context.reshape(-1, *context.shape[-2:])
+        heads = self.select_heads(history, mask, context) if self.adaptive else None
+        mean = self._initial_mean(obs.shape[0], new_episode=~mask.any(-1))
+        mean = self.plan(obs, context, heads, mean)
+        self._store_plan(mean)
+        action = mean[:, 0].to(obs.dtype)
+        tensordict.set(self.action_key, action.reshape(*batch_shape, action.shape[-1]))
+        return tensordict

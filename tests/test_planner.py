@@ -147,9 +147,10 @@ def test_batched_call_equals_separate_calls_with_the_same_noise(monkeypatch):
 def test_done_fn_stops_reward_after_termination():
     planner = make_planner(done_fn=lambda next_obs: next_obs[..., 0] > 0.05)
     actions = torch.ones(1, 1, planner.horizon, DIM)
-    with_done = planner._returns(torch.zeros(1, DIM), None, None, actions)
+    step_fn = planner._step_fn(None, None, batch=1)
+    with_done = planner._returns(torch.zeros(1, DIM), step_fn, actions)
     planner.done_fn = None
-    without = planner._returns(torch.zeros(1, DIM), None, None, actions)
+    without = planner._returns(torch.zeros(1, DIM), step_fn, actions)
     assert with_done > without  # the (negative) rewards after the predicted termination are dropped
 
 

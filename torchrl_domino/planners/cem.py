@@ -23,6 +23,7 @@ from torch import Tensor
 
 from torchrl_domino import keys
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics
+from torchrl_domino.modules.folded_dynamics import FoldedDynamics
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 DoneFn = Callable[[Tensor], Tensor]
@@ -184,27 +185,57 @@ class CEMPlanner(TensorDictModuleBase):
         index = heads.view(-1, 1, 1, 1, 1).expand(*delta.shape[:3], 1, delta.shape[-1])
         return delta.gather(-2, index).squeeze(-2)
 
+    def _step_fn(
+        self, context: Tensor | None, heads: Tensor | None, batch: int
+    ) -> Callable[[Tensor, Tensor], Tensor]:
+        """The one-step model for this call: ``(state, action) [B, P, R, ·] -> s' − s [B, P, R, o]``.
+
+        A single-member ``ContextualDynamics`` with one deterministic particle gets the folded fast path
+        (:class:`FoldedDynamics`: normalisers, context and head choice folded into the weights, and
+        ``compute_dtype`` matmuls); anything else (ensembles, sampled particles, stand-in models) runs
+        through ``predict_delta``.
+        """
+        if (
+            isinstance(self.dynamics, ContextualDynamics)
+            and self.dynamics.ensemble_size == 1
+            and self.num_particles == 1
+        ):
+            folded = FoldedDynamics(
+                self.dynamics, context, heads, batch, self.compute_dtype or torch.float32
+            )
+
+            def fast(state: Tensor, action: Tensor) -> Tensor:
+                flat = folded(state.flatten(1, 2), action.flatten(1, 2))
+                return flat.view_as(state)
+
+            return fast
+        if context is not None:
+            context = context[:, None, None]  # [B, 1, 1, N, m], broadcast by the model
+
+        def generic(state: Tensor, action: Tensor) -> Tensor:
+            mean, var = self._delta(state, action, context)
+            delta = self._pick(mean, heads)
+            if self.num_particles > 1:  # trajectory sampling: each particle samples its Gaussian
+                noise = torch.randn(
+                    delta.shape, generator=self.generator, device=self._generator_device(delta)
+                )
+                delta = delta + self._pick(var, heads).sqrt() * noise.to(delta.device, delta.dtype)
+            return delta
+
+        return generic
+
     def _returns(
-        self, obs: Tensor, context: Tensor | None, heads: Tensor | None, actions: Tensor
+        self, obs: Tensor, step_fn: Callable[[Tensor, Tensor], Tensor], actions: Tensor
     ) -> Tensor:
         """Mean return over particles of each candidate: ``actions [B, P, T, a] -> [B, P]``."""
         batch, population = actions.shape[:2]
         particles = self.num_particles
         state = obs[:, None, None, :].expand(batch, population, particles, obs.shape[-1])
-        if context is not None:
-            context = context[:, None, None]  # [B, 1, 1, N, m], broadcast by the model
         total = state.new_zeros(batch, population, particles)
         alive = torch.ones_like(total, dtype=torch.bool)
-        stochastic = particles > 1
         for t in range(actions.shape[2]):
             action = actions[:, :, None, t].expand(batch, population, particles, actions.shape[-1])
-            mean, var = self._delta(state, action, context)
-            delta = self._pick(mean, heads)
-            if stochastic:
-                device = self._generator_device(delta)
-                noise = torch.randn(delta.shape, generator=self.generator, device=device)
-                delta = delta + self._pick(var, heads).sqrt() * noise.to(delta.device, delta.dtype)
-            next_state = state + delta
+            next_state = state + step_fn(state, action)
             reward = self.reward_fn(state, action, next_state)
             total = total + (reward * alive if self.done_fn is not None else reward)
             if self.done_fn is not None:
@@ -229,6 +260,7 @@ class CEMPlanner(TensorDictModuleBase):
             else contextlib.nullcontext()
         )
         batch = mean.shape[0]
+        step_fn = self._step_fn(context, heads, batch)
         for _ in range(self.iterations):
             # Cap the variance so that mean ± 2σ stays inside the bounds.
             room = torch.minimum(mean - low, high - mean).clamp_min(0) / 2
@@ -236,7 +268,7 @@ class CEMPlanner(TensorDictModuleBase):
             noise = self._sample_noise(torch.Size((batch, self.population, *mean.shape[1:])), mean)
             candidates = (mean[:, None] + std[:, None] * noise).clamp(low, high)
             with autocast:
-                returns = self._returns(obs, context, heads, candidates).float()
+                returns = self._returns(obs, step_fn, candidates).float()
             elite_index = returns.topk(self.num_elites, dim=1).indices  # [B, num_elites]
             elites = candidates.gather(1, elite_index[..., None, None].expand(-1, -1, *mean.shape[1:]))
             alpha = self.momentum

@@ -164,3 +164,24 @@ def test_bad_configuration_errors():
     obs, act, _ = make_inputs()
     with pytest.raises(ValueError, match="needs a context"):
         dynamics.module(obs, act, None)
+
+
+@pytest.mark.parametrize("mode", ["input", "heads", "none"])
+def test_folded_dynamics_equals_the_model(mode):
+    from torchrl_domino.modules.folded_dynamics import FoldedDynamics
+
+    torch.manual_seed(0)
+    dynamics = ContextualDynamics(OBS, ACT, context_size=20 if mode != "none" else 0, context_mode=mode)
+    dynamics.fit_normalizers(torch.randn(300, OBS) * 3 + 1, torch.rand(300, ACT), torch.randn(300, OBS))
+    batch, steps = 4, 6
+    context = torch.randn(batch, 2, 10) if mode != "none" else None
+    heads = torch.tensor([0, 2, 1, 1])
+    state, action = torch.randn(batch, steps, OBS), torch.rand(batch, steps, ACT)
+    reference, _ = dynamics.predict_delta(state, action, None if context is None else context[:, None])
+    reference = reference[:, :, 0]  # [B, S, K, o]
+    chosen = reference[torch.arange(batch)[:, None], torch.arange(steps)[None], heads[:, None]]
+    assert torch.allclose(FoldedDynamics(dynamics, context, heads, batch)(state, action), chosen, atol=1e-5)
+    mean_of_heads = FoldedDynamics(dynamics, context, None, batch)(state, action)
+    assert torch.allclose(mean_of_heads, reference.mean(-2), atol=1e-5)
+    bf16 = FoldedDynamics(dynamics, context, heads, batch, torch.bfloat16)(state, action)
+    assert torch.allclose(bf16, chosen, atol=0.1)

@@ -185,3 +185,29 @@ def test_runs_as_a_collector_policy_on_a_domino_env():
     assert batch["action"].shape == (25, 1)
     assert (batch["action"].abs() <= 2.0).all()
     assert batch["next", "done"].any()  # crossed an episode boundary (20-step episodes)
+
+
+def test_bfloat16_planning_matches_float32_predicted_return(monkeypatch):
+    torch.manual_seed(0)
+    dynamics = ContextualDynamics(5, 2, context_size=20, context_mode="input", num_heads=3)
+    dynamics.fit_normalizers(torch.randn(500, 5), torch.rand(500, 2) * 2 - 1, torch.randn(500, 5))
+
+    def reward(obs, action, next_obs):
+        return -(next_obs**2).sum(-1) - 0.1 * (action**2).sum(-1)
+
+    obs, context = torch.randn(4, 5), torch.randn(4, 2, 10)
+    noise = torch.empty(4, 100, 10, 2)
+    torch.nn.init.trunc_normal_(noise, a=-2.0, b=2.0, generator=torch.Generator().manual_seed(1))
+    plans = {}
+    for dtype in (None, torch.bfloat16):
+        planner = CEMPlanner(
+            dynamics, reward, -torch.ones(2), torch.ones(2), horizon=10, population=100,
+            num_elites=20, iterations=4, adaptive=False, compute_dtype=dtype,
+        )
+        monkeypatch.setattr(planner, "_sample_noise", lambda shape, like: noise)
+        plans[dtype] = planner.plan(obs, context, None, torch.zeros(4, 10, 2))
+    planner.compute_dtype = None  # score both plans with the float32 model
+    step_fn = planner._step_fn(context, None, batch=4)
+    returns = {k: planner._returns(obs, step_fn, plan[:, None]) for k, plan in plans.items()}
+    relative = (returns[torch.bfloat16] - returns[None]).abs() / returns[None].abs()
+    assert (relative < 0.05).all()

@@ -29,6 +29,16 @@ RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 DoneFn = Callable[[Tensor], Tensor]
 
 
+class _FoldedStep:
+    """``(state, action) [B, P, R, ·] -> [B, P, R, o]`` through a :class:`FoldedDynamics`."""
+
+    def __init__(self, folded: FoldedDynamics) -> None:
+        self.folded = folded
+
+    def __call__(self, state: Tensor, action: Tensor) -> Tensor:
+        return self.folded(state.flatten(1, 2), action.flatten(1, 2)).view_as(state)
+
+
 class CEMPlanner(TensorDictModuleBase):
     """CEM model-predictive control through a :class:`ContextualDynamics`, as a TorchRL policy.
 
@@ -200,15 +210,9 @@ class CEMPlanner(TensorDictModuleBase):
             and self.dynamics.ensemble_size == 1
             and self.num_particles == 1
         ):
-            folded = FoldedDynamics(
-                self.dynamics, context, heads, batch, self.compute_dtype or torch.float32
+            return _FoldedStep(
+                FoldedDynamics(self.dynamics, context, heads, batch, self.compute_dtype or torch.float32)
             )
-
-            def fast(state: Tensor, action: Tensor) -> Tensor:
-                flat = folded(state.flatten(1, 2), action.flatten(1, 2))
-                return flat.view_as(state)
-
-            return fast
         if context is not None:
             context = context[:, None, None]  # [B, 1, 1, N, m], broadcast by the model
 
@@ -254,13 +258,14 @@ class CEMPlanner(TensorDictModuleBase):
         """Runs the CEM iterations from ``mean [B, T, a]``; returns the final mean ``[B, T, a]``."""
         low, high = self.action_low, self.action_high
         var = torch.full_like(mean, self.init_var)
-        autocast = (
-            torch.autocast(obs.device.type, dtype=self.compute_dtype)
-            if self.compute_dtype is not None
-            else contextlib.nullcontext()
-        )
         batch = mean.shape[0]
         step_fn = self._step_fn(context, heads, batch)
+        # The folded fast path casts its own weights; only the generic path needs autocast.
+        autocast = (
+            torch.autocast(obs.device.type, dtype=self.compute_dtype)
+            if self.compute_dtype is not None and not isinstance(step_fn, _FoldedStep)
+            else contextlib.nullcontext()
+        )
         for _ in range(self.iterations):
             # Cap the variance so that mean ± 2σ stays inside the bounds.
             room = torch.minimum(mean - low, high - mean).clamp_min(0) / 2

@@ -211,3 +211,10 @@ def test_bfloat16_planning_matches_float32_predicted_return(monkeypatch):
     returns = {k: planner._returns(obs, step_fn, plan[:, None]) for k, plan in plans.items()}
     relative = (returns[torch.bfloat16] - returns[None]).abs() / returns[None].abs()
     assert (relative < 0.05).all()
+
+
+def test_truncated_normal_noise():
+    noise = make_planner()._sample_noise(torch.Size((100_000,)), torch.zeros(1))
+    assert noise.abs().max() <= 2.0
+    assert abs(float(noise.mean())) < 0.02
+    assert abs(float(noise.std()) - 0.8796) < 0.01  # the std of N(0, 1) truncated to [-2, 2]

@@ -78,7 +78,7 @@ class FoldedDynamics:
     def __call__(self, state: Tensor, action: Tensor) -> Tensor:
         """``state [B, S, o]``, ``action [B, S, a]`` -> mean ``s' − s`` ``[B, S, o]`` (float32)."""
         x = torch.cat([state, action], dim=-1).to(self.dtype)
-        h = F.silu(torch.baddbmm(self.first_bias, x, self.w_sa.expand(x.shape[0], -1, -1)))
+        h = F.silu(torch.baddbmm(self.first_bias, x, self.w_sa.expand(x.shape[0], -1, -1)), inplace=True)
         for weight, bias in self.hidden:
-            h = F.silu(torch.addmm(bias, h.flatten(0, 1), weight).view_as(h))
+            h = F.silu(torch.addmm(bias, h.flatten(0, 1), weight), inplace=True).view_as(h)
         return torch.baddbmm(self.head_b, h, self.head_w).float()

@@ -13,6 +13,7 @@ horizon step and iteration, ignores terminations, and knows nothing of contexts,
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable
 
 import torch
@@ -249,9 +250,15 @@ class CEMPlanner(TensorDictModuleBase):
 
     # -- CEM ----------------------------------------------------------------------------------------
     def _sample_noise(self, shape: torch.Size, like: Tensor) -> Tensor:
-        """Standard normal truncated to [−2, 2] (so samples stay within 2σ of the mean)."""
-        noise = torch.empty(shape, device=self._generator_device(like))
-        torch.nn.init.trunc_normal_(noise, mean=0.0, std=1.0, a=-2.0, b=2.0, generator=self.generator)
+        """Standard normal truncated to [−2, 2] (so samples stay within 2σ of the mean).
+
+        Inverse-CDF sampling: ``z = √2·erfinv(u)`` with ``u`` uniform on ``[erf(−√2), erf(√2)]``. It is
+        exact and one pass; ``torch.nn.init.trunc_normal_`` costs several times more here (about a
+        fifth of a planning call).
+        """
+        bound = math.erf(2.0 / math.sqrt(2.0))
+        uniform = torch.rand(shape, device=self._generator_device(like), generator=self.generator)
+        noise = uniform.mul_(2 * bound).sub_(bound).erfinv_().mul_(math.sqrt(2.0))
         return noise.to(like.device)
 
     def plan(self, obs: Tensor, context: Tensor | None, heads: Tensor | None, mean: Tensor) -> Tensor:

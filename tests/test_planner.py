@@ -218,3 +218,19 @@ def test_truncated_normal_noise():
     assert noise.abs().max() <= 2.0
     assert abs(float(noise.mean())) < 0.02
     assert abs(float(noise.std()) - 0.8796) < 0.01  # the std of N(0, 1) truncated to [-2, 2]
+
+
+def test_ensemble_particles_follow_the_members():
+    dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=2, ensemble_size=4)
+    planner = CEMPlanner(
+        dynamics, lambda o, a, n: -(n**2).sum(-1), -torch.ones(1), torch.ones(1),
+        horizon=4, population=16, num_elites=4, iterations=2, generator=torch.Generator().manual_seed(0),
+    )
+    assert planner.num_particles == 20  # trajectory sampling through the ensemble by default
+    delta = torch.arange(4.0).view(1, 1, 1, 4, 1, 1).expand(2, 3, 20, 4, 2, 3)  # member m predicts m
+    picked = planner._pick(delta, heads=torch.tensor([0, 1]))
+    assert torch.equal(picked[0, 0, :, 0], torch.arange(20.0) % 4)  # particle r follows member r mod E
+    td = state_td(torch.zeros(2, 3))
+    td["history"] = torch.zeros(2, H, 7)
+    action = planner(td)["action"]
+    assert action.shape == (2, 1) and (action.abs() <= 1).all()

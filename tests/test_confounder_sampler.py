@@ -31,9 +31,7 @@ def reset_ids(env, resets: int) -> list[int]:
     return [int(env.reset()["setting_id"]) for _ in range(resets)]
 
 
-@pytest.mark.parametrize(
-    "env_id", ["domino_envs/Pendulum-m-l-v0", "domino_envs/CrippledAnt-m-d-v0"]
-)
+@pytest.mark.parametrize("env_id", ["domino_envs/Pendulum-m-l-v0", "domino_envs/CrippledAnt-m-d-v0"])
 def test_specs_and_keys_on_every_step(env_id):
     env = make_env(env_id)
     check_env_specs(env)

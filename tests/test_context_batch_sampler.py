@@ -238,7 +238,11 @@ def test_real_rollout_histories_equal_history_stack_online(rollouts):
     data = rollouts["train"]
     assert data.shape == (240,) and data[keys.TRAJ_IDS].unique().numel() == 8
     sampler = ContextBatchSampler(
-        buffer_without_history(data), history_len=10, future_len=5, num_negatives=6, batch_size=24,
+        buffer_without_history(data),
+        history_len=10,
+        future_len=5,
+        num_negatives=6,
+        batch_size=24,
         generator=torch.Generator().manual_seed(1),
     )
     batch = sampler.sample()
@@ -276,7 +280,9 @@ def test_real_rollout_positives_come_from_another_episode_of_the_same_setting(ro
     data = rollouts["cycled"]
     assert data[keys.SETTING_ID].unique().numel() == 3  # 6 episodes, 2 per setting
     batch = ContextBatchSampler(
-        buffer_without_history(data), num_negatives=4, batch_size=32,
+        buffer_without_history(data),
+        num_negatives=4,
+        batch_size=32,
         generator=torch.Generator().manual_seed(2),
     ).sample()
     anchor_traj, setting = batch[keys.TRAJ_IDS], batch[keys.SETTING_ID]
@@ -296,8 +302,15 @@ def test_real_rollout_positives_come_from_another_episode_of_the_same_setting(ro
 
 @pytest.mark.parametrize(
     ("name", "bad"),
-    [("history_len", 0), ("future_len", -1), ("segment_len", 0), ("num_negatives", 0),
-     ("batch_size", 0), ("history_len", True), ("batch_size", 2.5)],
+    [
+        ("history_len", 0),
+        ("future_len", -1),
+        ("segment_len", 0),
+        ("num_negatives", 0),
+        ("batch_size", 0),
+        ("history_len", True),
+        ("batch_size", 2.5),
+    ],
 )
 def test_bad_constructor_values_raise(name, bad):
     with pytest.raises(ValueError, match=f"{name} must be a positive int, got {re.escape(repr(bad))}"):

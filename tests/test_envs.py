@@ -424,14 +424,10 @@ def _cartpole_swingup_step(state, action: float, force: float, length: float) ->
         + 6 * total_mass * gravity * sin
         + 6 * (push - friction * x_dot) * cos
     ) / (4 * length * total_mass - 3 * m_p_l * cos**2)
-    return np.array(
-        [x + x_dot * dt, x_dot + x_acc * dt, theta + theta_dot * dt, theta_dot + theta_acc * dt]
-    )
+    return np.array([x + x_dot * dt, x_dot + x_acc * dt, theta + theta_dot * dt, theta_dot + theta_acc * dt])
 
 
-@pytest.mark.parametrize(
-    "setting", [NOMINAL[CARTPOLE], MODIFIED[CARTPOLE]], ids=["nominal", "test"]
-)
+@pytest.mark.parametrize("setting", [NOMINAL[CARTPOLE], MODIFIED[CARTPOLE]], ids=["nominal", "test"])
 def test_cartpole_follows_the_swingup_package_dynamics(setting):
     env = make(CARTPOLE)
     env.reset(seed=6, options={"confounders": setting})
@@ -448,9 +444,7 @@ def test_cartpole_follows_the_swingup_package_dynamics(setting):
 
 def test_importing_domino_envs_does_not_import_torch():
     code = "import domino_envs, sys; assert 'torch' not in sys.modules, 'torch was imported'"
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=30
-    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
     assert result.returncode == 0, result.stderr
 
 

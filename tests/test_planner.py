@@ -93,8 +93,14 @@ def test_reaches_the_goal_and_beats_random_actions():
 
 def test_actions_stay_inside_the_bounds():
     planner = CEMPlanner(
-        PointMass(), lambda o, a, n: n.sum(-1) * 100, torch.tensor([-0.3, 0.0]), torch.tensor([0.2, 0.5]),
-        horizon=5, population=50, num_elites=10, iterations=3,
+        PointMass(),
+        lambda o, a, n: n.sum(-1) * 100,
+        torch.tensor([-0.3, 0.0]),
+        torch.tensor([0.2, 0.5]),
+        horizon=5,
+        population=50,
+        num_elites=10,
+        iterations=3,
     )
     action = planner(state_td(torch.zeros(7, DIM)))["action"]
     assert (action >= torch.tensor([-0.3, 0.0])).all() and (action <= torch.tensor([0.2, 0.5])).all()
@@ -201,8 +207,16 @@ def test_bfloat16_planning_matches_float32_predicted_return(monkeypatch):
     plans = {}
     for dtype in (None, torch.bfloat16):
         planner = CEMPlanner(
-            dynamics, reward, -torch.ones(2), torch.ones(2), horizon=10, population=100,
-            num_elites=20, iterations=4, adaptive=False, compute_dtype=dtype,
+            dynamics,
+            reward,
+            -torch.ones(2),
+            torch.ones(2),
+            horizon=10,
+            population=100,
+            num_elites=20,
+            iterations=4,
+            adaptive=False,
+            compute_dtype=dtype,
         )
         monkeypatch.setattr(planner, "_sample_noise", lambda shape, like: noise)
         plans[dtype] = planner.plan(obs, context, None, torch.zeros(4, 10, 2))
@@ -223,8 +237,15 @@ def test_truncated_normal_noise():
 def test_ensemble_particles_follow_the_members():
     dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=2, ensemble_size=4)
     planner = CEMPlanner(
-        dynamics, lambda o, a, n: -(n**2).sum(-1), -torch.ones(1), torch.ones(1),
-        horizon=4, population=16, num_elites=4, iterations=2, generator=torch.Generator().manual_seed(0),
+        dynamics,
+        lambda o, a, n: -(n**2).sum(-1),
+        -torch.ones(1),
+        torch.ones(1),
+        horizon=4,
+        population=16,
+        num_elites=4,
+        iterations=2,
+        generator=torch.Generator().manual_seed(0),
     )
     assert planner.num_particles == 20  # trajectory sampling through the ensemble by default
     delta = torch.arange(4.0).view(1, 1, 1, 4, 1, 1).expand(2, 3, 20, 4, 2, 3)  # member m predicts m

@@ -43,9 +43,7 @@ def collect_random_episodes(
     env.set_seed(seed)
     torch.manual_seed(seed)
     frames = num_episodes * episode_len
-    collector = Collector(
-        env, RandomPolicy(env.action_spec), frames_per_batch=frames, total_frames=frames
-    )
+    collector = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=frames, total_frames=frames)
     data = next(iter(collector)).reshape(-1)
     collector.shutdown()
     return data
@@ -145,10 +143,7 @@ def probe_contexts(
     test_c, test_y, _ = episode_contexts(encoder, test_data, history_len)
     all_heads = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y, ridge)
     per_head = torch.stack(
-        [
-            ridge_r2(train_c[:, i], train_y, test_c[:, i], test_y, ridge)
-            for i in range(train_c.shape[1])
-        ]
+        [ridge_r2(train_c[:, i], train_y, test_c[:, i], test_y, ridge) for i in range(train_c.shape[1])]
     )
     return ProbeResult(names, all_heads, per_head)
 

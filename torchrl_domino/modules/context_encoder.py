@@ -108,9 +108,7 @@ class ContextEncoder(TensorDictModule):
         mask_key: NestedKey = keys.HISTORY_MASK,
         context_key: NestedKey = keys.CONTEXT,
     ) -> None:
-        net = ContextEncoderNet(
-            obs_dim, act_dim, history_len, num_contexts, context_dim, hidden_sizes
-        )
+        net = ContextEncoderNet(obs_dim, act_dim, history_len, num_contexts, context_dim, hidden_sizes)
         super().__init__(net, in_keys=[history_key, mask_key], out_keys=[context_key])
 
     @property
@@ -120,6 +118,10 @@ class ContextEncoder(TensorDictModule):
     @property
     def context_dim(self) -> int:
         return self.module.context_dim
+
+    @property
+    def history_len(self) -> int:
+        return self.module.features.history_len
 
     def fit_normalizer(self, history: Tensor, mask: Tensor) -> None:
         """Fits the slot normalisation on ``history [..., H, D]`` where ``mask [..., H]`` is True."""

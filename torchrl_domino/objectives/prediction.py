@@ -53,9 +53,7 @@ class PredictionLoss(LossModule):
     ) -> None:
         super().__init__()
         if dynamics.context_mode != "none" and context_encoder is None:
-            raise ValueError(
-                f"dynamics with context_mode={dynamics.context_mode!r} needs a context_encoder"
-            )
+            raise ValueError(f"dynamics with context_mode={dynamics.context_mode!r} needs a context_encoder")
         self.dynamics = dynamics
         self.context_encoder = context_encoder if dynamics.context_mode != "none" else None
         self.multiple_choice = multiple_choice

@@ -18,7 +18,9 @@ and adaptive planning. CaDM's backward model and T-MCL's/PETS's ensembles are no
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, TrajectoryEncoder
 from torchrl_domino.objectives.domino import DominoLoss
@@ -89,24 +91,34 @@ def build_context_model(
     context_temperature: float = 0.1,
     cross_floor: float | None = None,
     infonce_weight: float = 1.0,
+    encoder_factory: Callable[..., ContextEncoder] | None = None,
+    dynamics_factory: Callable[..., ContextualDynamics] | None = None,
 ) -> ContextModel:
-    """Builds encoder, trajectory encoder, dynamics and loss for ``preset`` (paper defaults)."""
+    """Builds encoder, trajectory encoder, dynamics and loss for ``preset`` (paper defaults).
+
+    ``encoder_factory(obs_dim, act_dim, num_contexts=N)`` and
+    ``dynamics_factory(obs_dim, act_dim, context_size=, context_mode=, num_heads=)`` replace the
+    default classes (the recipes pass Hydra partials here, so a user can point at their own class).
+    With an ``encoder_factory``, ``history_len`` and ``context_dim`` are read from the encoder it
+    builds; with a ``dynamics_factory``, ``hidden_size``, ``depth`` and ``ensemble_size`` are its own.
+    """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)
-    encoder = (
-        ContextEncoder(obs_dim, act_dim, history_len, num_contexts, context_dim)
-        if num_contexts > 0
-        else None
-    )
-    dynamics = ContextualDynamics(
+    if encoder_factory is None:
+        encoder_factory = partial(ContextEncoder, history_len=history_len, context_dim=context_dim)
+    if dynamics_factory is None:
+        dynamics_factory = partial(
+            ContextualDynamics, hidden_size=hidden_size, depth=depth, ensemble_size=ensemble_size
+        )
+    encoder = encoder_factory(obs_dim, act_dim, num_contexts=num_contexts) if num_contexts > 0 else None
+    if encoder is not None:
+        history_len, context_dim = encoder.history_len, encoder.context_dim
+    dynamics = dynamics_factory(
         obs_dim,
         act_dim,
         context_size=num_contexts * context_dim,
         context_mode=preset.context_mode,
         num_heads=preset.num_heads,
-        hidden_size=hidden_size,
-        depth=depth,
-        ensemble_size=ensemble_size,
     )
     prediction = PredictionLoss(dynamics, encoder, multiple_choice=preset.multiple_choice)
     trajectory_encoder = None

@@ -229,9 +229,7 @@ class CEMPlanner(TensorDictModuleBase):
 
         return generic
 
-    def _returns(
-        self, obs: Tensor, step_fn: Callable[[Tensor, Tensor], Tensor], actions: Tensor
-    ) -> Tensor:
+    def _returns(self, obs: Tensor, step_fn: Callable[[Tensor, Tensor], Tensor], actions: Tensor) -> Tensor:
         """Mean return over particles of each candidate: ``actions [B, P, T, a] -> [B, P]``."""
         batch, population = actions.shape[:2]
         particles = self.num_particles

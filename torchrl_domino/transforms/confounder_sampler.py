@@ -225,9 +225,7 @@ class ConfounderSampler(Transform):
         observation_spec[self.confounders_key] = Unbounded(
             shape=(*batch, num_confounders), dtype=torch.float32, device=device
         )
-        observation_spec[self.setting_id_key] = Unbounded(
-            shape=batch, dtype=torch.int64, device=device
-        )
+        observation_spec[self.setting_id_key] = Unbounded(shape=batch, dtype=torch.int64, device=device)
         return observation_spec
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

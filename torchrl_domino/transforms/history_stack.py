@@ -176,9 +176,7 @@ class HistoryStack(Transform):
         history_spec = Unbounded(
             shape=(*batch, self.history_len, self._feature_dim), dtype=self._dtype, device=device
         )
-        mask_spec = Categorical(
-            2, shape=(*batch, self.history_len), dtype=torch.bool, device=device
-        )
+        mask_spec = Categorical(2, shape=(*batch, self.history_len), dtype=torch.bool, device=device)
         return history_spec, mask_spec
 
     def _ensure_sizes(self) -> None:
@@ -187,9 +185,7 @@ class HistoryStack(Transform):
         parent = self.parent
         if parent is None:
             raise RuntimeError("HistoryStack must be attached to an env (TransformedEnv)")
-        self._make_specs(
-            parent.output_spec["full_observation_spec"], parent.input_spec["full_action_spec"]
-        )
+        self._make_specs(parent.output_spec["full_observation_spec"], parent.input_spec["full_action_spec"])
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         history_spec, mask_spec = self._make_specs(
@@ -204,9 +200,7 @@ class HistoryStack(Transform):
         # previous history to a worker that holds this transform, and so TransformedEnv._reset
         # passes it to _reset, which then keeps it for envs that are not being reset.
         if input_spec["full_state_spec"] is None:
-            input_spec["full_state_spec"] = Composite(
-                shape=input_spec.shape, device=input_spec.device
-            )
+            input_spec["full_state_spec"] = Composite(shape=input_spec.shape, device=input_spec.device)
         history_spec, mask_spec = self._make_specs(
             self.parent.output_spec["full_observation_spec"], input_spec["full_action_spec"]
         )
@@ -216,16 +210,12 @@ class HistoryStack(Transform):
 
     # ------------------------------------------------------------------ env hooks
 
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         if self._feature_dim is None:
             self._ensure_sizes()
         batch = tensordict_reset.batch_size
         device = tensordict_reset.device
-        history = torch.zeros(
-            (*batch, self.history_len, self._feature_dim), dtype=self._dtype, device=device
-        )
+        history = torch.zeros((*batch, self.history_len, self._feature_dim), dtype=self._dtype, device=device)
         mask = torch.zeros((*batch, self.history_len), dtype=torch.bool, device=device)
         reset = tensordict.get(_RESET_KEY, None)
         if reset is not None and not reset.all():
@@ -249,9 +239,7 @@ class HistoryStack(Transform):
         # the tensordict, so the partial-reset path of _reset is exactly what is needed.
         return self._reset(tensordict, tensordict_reset)
 
-    def _step(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         history = tensordict.get(self.history_key, None)
         if history is None:
             raise KeyError(
@@ -272,9 +260,7 @@ class HistoryStack(Transform):
         if history.device.type == "cpu" and not history.requires_grad:
             new_history, new_mask = _append_transition_numpy(history, mask, obs, action, next_obs)
         else:
-            new_history, new_mask = self._append_transition_torch(
-                history, mask, obs, action, next_obs
-            )
+            new_history, new_mask = self._append_transition_torch(history, mask, obs, action, next_obs)
         next_tensordict.set(self.history_key, new_history)
         next_tensordict.set(self.mask_key, new_mask)
         return next_tensordict

@@ -1,0 +1,15 @@
+# Model-based training, Algorithm 1 (torchrl_domino.training.ModelBasedTrainer). The budget group sets
+# the sizes; these are the paper's (App. D.1).
+_target_: torchrl_domino.training.ModelBasedTrainer
+_partial_: true
+iterations: 10
+trajectories_per_iteration: 10
+epochs: 50                 # passes over the replay buffer per iteration
+batch_size: 128
+lr: 1.0e-4
+num_negatives: 15          # K - 1 negatives of each InfoNCE term
+future_len: 5              # H_future: steps of the prediction loss
+eval_train_settings: 8     # train settings evaluated, spread evenly (null: all)
+eval_test_settings: null   # test settings evaluated (null: all of them)
+prediction_horizon: 5      # steps of the multi-step prediction error
+collect_chunk: 50          # steps per env and collector batch

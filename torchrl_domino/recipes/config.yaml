@@ -1,0 +1,25 @@
+# The root config of `python -m torchrl_domino.train`: model-based DOMINO on Pendulum-m-l with the
+# paper's budget. Every group below can be swapped on the command line (`loss=mino budget=cpu`), every
+# value overridden (`algo.epochs=20`), and `recipe=<name>` applies a named recipe (recipe/*.yaml).
+# The groups and their options are documented in docs/recipes.md.
+defaults:
+  - _self_
+  - env: pendulum_m_l
+  - encoder: mlp
+  - dynamics: mlp
+  - loss: domino
+  - planner: cem
+  - algo: mb
+  - logger: wandb_offline
+  - budget: paper
+  - recipe: null
+
+seed: 0          # seeds torch, the planner, the batch sampler and every env
+progress: true   # tqdm bars on collection, training and evaluation
+resume: null     # a run directory: continue that run from its last checkpoint (its own config is reused)
+
+hydra:
+  run:
+    dir: runs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.loss}_${hydra:runtime.choices.env}_s${seed}
+  job:
+    chdir: false

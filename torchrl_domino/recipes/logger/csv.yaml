@@ -1,0 +1,5 @@
+# CSV only: <run_dir>/csv/scalars/<key>.csv
+_target_: torchrl_domino.training.RunLogger
+_partial_: true
+wandb: false
+csv: true

@@ -1,0 +1,5 @@
+# No scalar logging (checkpoints, the resolved config and results.json are still written).
+_target_: torchrl_domino.training.RunLogger
+_partial_: true
+wandb: false
+csv: false

@@ -1,0 +1,9 @@
+# DOMINO: one context per confounder, decomposed InfoNCE (Eq. 6), multiple-choice heads.
+# Builds encoder, trajectory encoder, dynamics and loss (torchrl_domino.objectives.build_context_model).
+_target_: torchrl_domino.objectives.build_context_model
+_partial_: true
+preset: domino
+trajectory_temperature: 0.004   # tau of I(c_i; T) (App. D.3)
+context_temperature: 0.1        # tau of I(c_i; c_j) (App. D.3)
+cross_floor: null               # null: the paper's Eq. 6; 0.0 clamps each cross estimate at 0 (docs/results.md)
+infonce_weight: 1.0

@@ -1,0 +1,12 @@
+# CEM model-predictive control with adaptive head selection (Sec. 4.3, App. D.1, D.4).
+_target_: torchrl_domino.planners.CEMPlanner
+_partial_: true
+horizon: 30            # planning horizon (App. D.1)
+population: 200        # candidate action sequences (App. D.1)
+num_elites: 50
+iterations: 5
+momentum: 0.1
+init_var: 0.25
+num_particles: null    # null: 1, or 20 for an ensemble
+adaptive: true         # pick the head with the lowest error over the recent history (T-MCL)
+adaptive_window: null  # null: the whole history

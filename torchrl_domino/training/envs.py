@@ -1,0 +1,149 @@
+"""The env stacks the recipes build: one domino env with its transforms, batched for collection and
+evaluation.
+
+Every env is ``GymEnv`` → ``ConfounderSampler`` → ``DoubleToFloat`` → ``HistoryStack`` (the flow of
+``docs/architecture.md``). Collection runs the copies in a ``ParallelEnv`` so both cores step physics;
+evaluation runs one copy per evaluated setting in a ``SerialEnv`` (the planner, not the physics, is the
+cost there, and a process per setting would cost more memory than it saves time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import partial
+
+import gymnasium as gym
+from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymEnv, ParallelEnv, SerialEnv, TransformedEnv
+
+import domino_envs
+from domino_envs import ConfounderSpace
+from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+
+
+def make_env(
+    env_id: str,
+    episode_len: int,
+    history_len: int,
+    split: str = "train",
+    settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+) -> TransformedEnv:
+    """One domino env: random settings of ``split`` per episode, or the fixed ``settings``.
+
+    Writes ``observation`` (float32), ``confounders``, ``setting_id``, ``history`` ``[H, 2·o+a]`` and
+    ``history_mask`` ``[H]``.
+    """
+    domino_envs.check_env_id(env_id)
+    return TransformedEnv(
+        GymEnv(env_id, max_episode_steps=episode_len),
+        Compose(
+            ConfounderSampler(split=split, settings=settings),
+            DoubleToFloat(),
+            HistoryStack(history_len=history_len),
+        ),
+    )
+
+
+def _make_env_without_settings(env_id: str, episode_len: int, history_len: int, split: str) -> TransformedEnv:
+    return make_env(env_id, episode_len, history_len, split)
+
+
+def make_collection_env(
+    env_id: str, episode_len: int, history_len: int, num_workers: int, split: str = "train"
+) -> EnvBase:
+    """``num_workers`` copies in a ``ParallelEnv`` (a plain env when ``num_workers == 1``)."""
+    if num_workers == 1:
+        return make_env(env_id, episode_len, history_len, split)
+    return ParallelEnv(
+        num_workers,
+        partial(_make_env_without_settings, env_id, episode_len, history_len, split),
+        mp_start_method="fork",
+    )
+
+
+def make_evaluation_env(
+    env_id: str, episode_len: int, history_len: int, settings: Sequence[Mapping[str, float]]
+) -> SerialEnv:
+    """One env per setting in ``settings``, each fixed to its setting: ``batch_size == [len(settings)]``."""
+    return SerialEnv(
+        len(settings),
+        [partial(make_env, env_id, episode_len, history_len, settings=dict(s)) for s in settings],
+    )
+
+
+@dataclass(frozen=True)
+class DominoEnvFactory:
+    """The env of a recipe: which domino env, how long its episodes are, how many copies collect.
+
+    Args:
+        env_id: one of ``domino_envs.ENV_IDS``.
+        episode_len: steps per episode (the model-based recipe collects 200-step trajectories).
+        history_len: H_past of ``HistoryStack`` (the encoder's).
+        num_workers: ``ParallelEnv`` workers for collection (one per core).
+    """
+
+    env_id: str
+    episode_len: int = 200
+    history_len: int = 10
+    num_workers: int = 2
+
+    def __post_init__(self) -> None:
+        domino_envs.check_env_id(self.env_id)
+        for name in ("episode_len", "history_len", "num_workers"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"env.{name}={value!r} must be a positive int")
+
+    def collection_env(self, split: str = "train") -> EnvBase:
+        return make_collection_env(self.env_id, self.episode_len, self.history_len, self.num_workers, split)
+
+    def evaluation_env(self, settings: Sequence[Mapping[str, float]]) -> SerialEnv:
+        return make_evaluation_env(self.env_id, self.episode_len, self.history_len, settings)
+
+    def info(self) -> EnvInfo:
+        return env_info(self.env_id)
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """What the models and the planner need to know about an env, read without building a TorchRL env."""
+
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    action_low: list[float]
+    action_high: list[float]
+    confounder_space: ConfounderSpace
+    reward_fn: object
+    done_fn: object
+
+
+def env_info(env_id: str) -> EnvInfo:
+    """Shapes, bounds, confounders and the batched reward/termination functions of ``env_id``."""
+    domino_envs.check_env_id(env_id)
+    gym_env = gym.make(env_id)
+    unwrapped = gym_env.unwrapped
+    info = EnvInfo(
+        env_id=env_id,
+        obs_dim=int(gym_env.observation_space.shape[0]),
+        act_dim=int(gym_env.action_space.shape[0]),
+        action_low=[float(x) for x in gym_env.action_space.low],
+        action_high=[float(x) for x in gym_env.action_space.high],
+        confounder_space=unwrapped.confounder_space,
+        reward_fn=unwrapped.reward_fn,
+        done_fn=unwrapped.done_fn,
+    )
+    gym_env.close()
+    return info
+
+
+def evaluation_settings(space: ConfounderSpace, split: str, max_settings: int | None) -> list[dict]:
+    """The settings of ``split`` to evaluate: all of them, or ``max_settings`` spread evenly over the
+    split's Cartesian product (deterministic, so every iteration and every run sees the same ones)."""
+    settings = space.settings(split)
+    if max_settings is None or max_settings >= len(settings):
+        return settings
+    if max_settings < 1:
+        raise ValueError(f"max_settings={max_settings} must be >= 1 or null (all settings)")
+    step = len(settings) / max_settings
+    return [settings[int(i * step + step / 2)] for i in range(max_settings)]

@@ -1,0 +1,151 @@
+"""Evaluation on fixed settings: return, and one-step / multi-step prediction error of the model.
+
+One batched rollout covers every evaluated setting at once (one env per setting, see
+:func:`~torchrl_domino.training.envs.make_evaluation_env`), so the planner plans all of them in each
+call. Only the first episode of each env counts: steps after its first ``done`` are masked out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.envs import EnvBase
+from tqdm import tqdm
+
+from torchrl_domino import keys
+from torchrl_domino.modules import ContextEncoder
+
+HeadSelector = Callable[[Tensor, Tensor, Tensor | None], Tensor]
+
+
+@dataclass(frozen=True)
+class SettingResult:
+    """One evaluated setting: its split, confounder values, return and prediction errors (MSE in
+    observation units, averaged over the observation's dimensions)."""
+
+    split: str
+    setting_id: int
+    confounders: dict[str, float]
+    episode_return: float
+    episode_len: int
+    one_step_mse: float
+    multi_step_mse: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def first_episode_mask(done: Tensor) -> Tensor:
+    """``[B, T]`` bool: the steps up to and including each env's first ``done`` (``done`` is ``[B, T]``)."""
+    done = done.long()
+    return (done.cumsum(-1) - done) == 0
+
+
+def _pick_heads(delta: Tensor, heads: Tensor | None) -> Tensor:
+    """``[*, E, K, o]`` -> ``[*, o]``: the members' mean, then the chosen head (or the heads' mean)."""
+    delta = delta.mean(-3)
+    if heads is None:
+        return delta.mean(-2)
+    index = heads.reshape(*heads.shape, 1, 1).expand(*delta.shape[:-2], 1, delta.shape[-1])
+    return delta.gather(-2, index).squeeze(-2)
+
+
+@torch.no_grad()
+def prediction_errors(
+    dynamics,
+    context_encoder: ContextEncoder | None,
+    rollout: TensorDictBase,
+    valid: Tensor,
+    horizon: int,
+    head_selector: HeadSelector | None = None,
+) -> tuple[Tensor, Tensor]:
+    """One-step and ``horizon``-step MSE per env ``[B]`` of the model on a real rollout ``[B, T]``.
+
+    The context (and the head, when ``head_selector`` is given) at step t comes from ``history`` at t,
+    as the planner would see it. The ``horizon``-step prediction starts from the real ``s_t``, feeds back
+    its own predictions with the real actions ``a_t … a_{t+horizon−1}``, and keeps c_t fixed.
+    """
+    obs, action = rollout[keys.OBSERVATION], rollout[keys.ACTION]
+    next_obs = rollout["next", keys.OBSERVATION]
+    history, mask = rollout[keys.HISTORY], rollout[keys.HISTORY_MASK]
+    batch, steps = obs.shape[:2]
+    context = context_encoder.module(history, mask) if context_encoder is not None else None
+    heads = None
+    if head_selector is not None:
+        flat_context = context.flatten(0, 1) if context is not None else None
+        heads = head_selector(history.flatten(0, 1), mask.flatten(0, 1), flat_context).view(batch, steps)
+
+    def step(state: Tensor, act: Tensor, ctx: Tensor | None, head: Tensor | None) -> Tensor:
+        delta, _ = dynamics.predict_delta(state, act, ctx)
+        return state + _pick_heads(delta, head)
+
+    one_step = (step(obs, action, context, heads) - next_obs).pow(2).mean(-1)  # [B, T]
+    one_step = (one_step * valid).sum(-1) / valid.sum(-1).clamp_min(1)
+
+    starts = steps - horizon + 1
+    if starts < 1:
+        return one_step, torch.full_like(one_step, float("nan"))
+    state = obs[:, :starts]
+    ctx = context[:, :starts] if context is not None else None
+    head = heads[:, :starts] if heads is not None else None
+    for offset in range(horizon):
+        state = step(state, action[:, offset : offset + starts], ctx, head)
+    multi = (state - next_obs[:, horizon - 1 :]).pow(2).mean(-1)  # [B, starts]
+    multi_valid = valid[:, horizon - 1 :]  # the window's last step is still in the first episode
+    multi = (multi * multi_valid).sum(-1) / multi_valid.sum(-1).clamp_min(1)
+    return one_step, multi
+
+
+@torch.no_grad()
+def evaluate_settings(
+    env: EnvBase,
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    split_of: Sequence[str],
+    confounder_names: Sequence[str],
+    episode_len: int,
+    dynamics,
+    context_encoder: ContextEncoder | None,
+    prediction_horizon: int,
+    head_selector: HeadSelector | None = None,
+    progress: bool = True,
+    description: str = "evaluating",
+) -> list[SettingResult]:
+    """Rolls ``policy`` for one episode in each env of the batched ``env`` and scores every setting.
+
+    ``split_of[b]`` names env b's split (``"train"`` or ``"test"``) for the result rows;
+    ``confounder_names`` name the entries of the ``confounders`` key.
+    """
+    bar = tqdm(total=episode_len, desc=description, leave=False, disable=not progress)
+    rollout = env.rollout(
+        episode_len,
+        policy,
+        break_when_any_done=False,
+        break_when_all_done=True,
+        callback=lambda *_: bar.update(1),
+    )
+    bar.close()
+    valid = first_episode_mask(rollout["next", "done"].squeeze(-1))
+    returns = (rollout["next", "reward"].squeeze(-1) * valid).sum(-1)
+    one_step, multi_step = prediction_errors(
+        dynamics, context_encoder, rollout, valid, prediction_horizon, head_selector
+    )
+    confounders = rollout[keys.CONFOUNDERS][:, 0]
+    setting_ids = rollout[keys.SETTING_ID][:, 0].reshape(-1)
+    results = []
+    for b in range(returns.shape[0]):
+        results.append(
+            SettingResult(
+                split=split_of[b],
+                setting_id=int(setting_ids[b]),
+                confounders=dict(zip(confounder_names, confounders[b].tolist(), strict=True)),
+                episode_return=float(returns[b]),
+                episode_len=int(valid[b].sum()),
+                one_step_mse=float(one_step[b]),
+                multi_step_mse=float(multi_step[b]),
+            )
+        )
+    return results

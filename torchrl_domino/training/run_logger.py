@@ -1,0 +1,97 @@
+"""Scalars of a run, to wandb (offline) and CSV, both inside the run directory.
+
+TorchRL's :class:`~torchrl.record.loggers.WandbLogger` and :class:`~torchrl.record.loggers.CSVLogger` do
+the writing. This wrapper adds what they leave to the caller: wandb runs offline without ever touching
+the network, its environment variables don't leak into the rest of the process (``WandbLogger`` sets
+``WANDB_MODE`` in ``os.environ`` and never unsets it), and one call logs to every backend.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+
+from torchrl.record.loggers import CSVLogger, Logger, WandbLogger
+
+
+@contextmanager
+def _preserved_environment() -> Iterator[None]:
+    """Restores ``os.environ`` exactly as it was, whatever the block sets or deletes."""
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+class RunLogger:
+    """Logs the same scalars to wandb (offline by default) and/or CSV under ``run_dir``.
+
+    Layout: ``run_dir/wandb/offline-run-*`` (upload later with ``wandb sync run_dir/wandb/offline-run-*``)
+    and ``run_dir/csv/scalars/<key>.csv`` (one ``step,value`` file per key).
+
+    Args:
+        run_dir: the run directory (Hydra's ``hydra.run.dir``).
+        exp_name: the run's name in wandb and the CSV folder name.
+        wandb: log to wandb.
+        csv: log to CSV files.
+        offline: wandb mode; ``True`` never needs a network. ``False`` needs a wandb login.
+        project: the wandb project.
+        run_id: the wandb run id; a resumed run passes its first id so ``wandb sync`` merges the two.
+        config: the resolved config, stored with the wandb run.
+    """
+
+    def __init__(
+        self,
+        run_dir: str | Path,
+        exp_name: str = "domino",
+        wandb: bool = True,
+        csv: bool = True,
+        offline: bool = True,
+        project: str = "torchrl_domino",
+        run_id: str | None = None,
+        config: Mapping | None = None,
+    ) -> None:
+        self.run_dir = Path(run_dir)
+        self.loggers: list[Logger] = []
+        self.wandb_run_id: str | None = None
+        if csv:
+            self.loggers.append(CSVLogger(exp_name="csv", log_dir=str(self.run_dir)))
+        if wandb:
+            self.loggers.append(self._make_wandb(exp_name, offline, project, run_id, config))
+
+    def _make_wandb(
+        self, exp_name: str, offline: bool, project: str, run_id: str | None, config: Mapping | None
+    ) -> WandbLogger:
+        with _preserved_environment():
+            # wandb reads WANDB_* variables; these two keep it local and quiet for this run only.
+            os.environ["WANDB_SILENT"] = "true"
+            os.environ["WANDB_CONSOLE"] = "off"  # no stdout capture: tqdm and the table stay intact
+            logger = WandbLogger(
+                exp_name=exp_name,
+                offline=offline,
+                save_dir=str(self.run_dir),
+                id=run_id,
+                project=project,
+                config=dict(config or {}),
+                resume="allow" if run_id else None,
+                log_env_packages=False,
+            )
+        self.wandb_run_id = logger.experiment.id
+        return logger
+
+    def log(self, metrics: Mapping[str, float], step: int) -> None:
+        """Logs every scalar of ``metrics`` at ``step`` to every backend."""
+        for logger in self.loggers:
+            for name, value in metrics.items():
+                logger.log_scalar(name, float(value), step=step)
+
+    def close(self) -> None:
+        """Finishes the wandb run (its offline files are complete afterwards)."""
+        for logger in self.loggers:
+            if isinstance(logger, WandbLogger):
+                with _preserved_environment():
+                    logger.experiment.finish()

@@ -53,14 +53,10 @@ ENV_SPECS: tuple[EnvSpec, ...] = (
     EnvSpec("domino_envs/Pendulum-m-l-v0", "domino_envs.pendulum:PendulumMassLength", 200),
     EnvSpec("domino_envs/HalfCheetah-m-d-v0", "domino_envs.half_cheetah:HalfCheetahMassDamping", 1000),
     EnvSpec("domino_envs/Ant-m-d-v0", "domino_envs.ant:AntMassDamping", 1000),
-    EnvSpec(
-        "domino_envs/SlimHumanoid-m-d-v0", "domino_envs.slim_humanoid:SlimHumanoidMassDamping", 1000
-    ),
+    EnvSpec("domino_envs/SlimHumanoid-m-d-v0", "domino_envs.slim_humanoid:SlimHumanoidMassDamping", 1000),
     EnvSpec("domino_envs/Hopper-m-d-v0", "domino_envs.hopper:HopperMassDamping", 500),
     EnvSpec("domino_envs/CrippledAnt-m-d-v0", "domino_envs.ant:CrippledAnt", 1000),
-    EnvSpec(
-        "domino_envs/CrippledHalfCheetah-m-d-v0", "domino_envs.half_cheetah:CrippledHalfCheetah", 1000
-    ),
+    EnvSpec("domino_envs/CrippledHalfCheetah-m-d-v0", "domino_envs.half_cheetah:CrippledHalfCheetah", 1000),
 )
 ENV_IDS: tuple[str, ...] = tuple(spec.env_id for spec in ENV_SPECS)
 

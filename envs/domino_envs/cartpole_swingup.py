@@ -120,9 +120,7 @@ class CartPoleSwingUpForceLength(Confounded, gym.Env):
 
     def _get_obs(self) -> np.ndarray:
         x, x_dot, theta, theta_dot = self.state
-        return np.array(
-            [x, x_dot, math.cos(theta), math.sin(theta), theta_dot], dtype=np.float32
-        )
+        return np.array([x, x_dot, math.cos(theta), math.sin(theta), theta_dot], dtype=np.float32)
 
     def reward_fn(self, obs: Any, action: Any, next_obs: Any) -> Any:
         """The env's reward, batched: ``[..., 5], [..., 1], [..., 5] -> [...]``, numpy or torch."""

@@ -44,8 +44,7 @@ class Confounder:
         if self.choices is not None:
             if _is_text_or_bool(value) or not _is_integral(value) or int(value) not in self.choices:
                 raise ValueError(
-                    f"{self.name}={value!r} is not allowed; choose one of {self.choices}"
-                    f" ({self.doc})"
+                    f"{self.name}={value!r} is not allowed; choose one of {self.choices} ({self.doc})"
                 )
             return float(int(value))
         try:
@@ -134,9 +133,7 @@ class ConfounderSpace:
                 names the value and what is allowed.
         """
         if not isinstance(mapping, Mapping):
-            raise ValueError(
-                f"confounders must be a mapping from {self.names} to values, got {mapping!r}"
-            )
+            raise ValueError(f"confounders must be a mapping from {self.names} to values, got {mapping!r}")
         unknown = [name for name in mapping if name not in self.names]
         if unknown:
             raise ValueError(f"unknown confounder {unknown[0]!r}; this env has {self.names}")

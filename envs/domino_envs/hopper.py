@@ -27,8 +27,6 @@ class HopperMassDamping(MujocoConfounded, HopperEnv):
             scale("damping", HOPPER_TRAIN, HOPPER_TEST, "scale of every joint's damping"),
         )
     )
-    reward_terms = LocomotionReward(
-        forward_weight=1.0, ctrl_weight=1e-3, alive_bonus=1.0, velocity_clip=10.0
-    )
+    reward_terms = LocomotionReward(forward_weight=1.0, ctrl_weight=1e-3, alive_bonus=1.0, velocity_clip=10.0)
     excluded_positions = 1
     gym_kwargs = {"terminate_when_unhealthy": False}

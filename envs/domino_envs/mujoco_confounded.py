@@ -133,9 +133,7 @@ class MujocoConfounded(Confounded):
 
         Works on numpy arrays and torch tensors alike and equals the reward ``step`` returns.
         """
-        return self.reward_terms(
-            next_obs[..., self._obs_vx], next_obs[..., self._obs_z], action
-        )
+        return self.reward_terms(next_obs[..., self._obs_vx], next_obs[..., self._obs_z], action)
 
     def done_fn(self, next_obs: Any) -> Any:
         """Whether the env terminates on reaching ``next_obs``: ``[..., obs_dim] -> [...]`` bool."""

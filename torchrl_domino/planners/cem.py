@@ -40,6 +40,16 @@ class _FoldedStep:
         return self.folded(state.flatten(1, 2), action.flatten(1, 2)).view_as(state)
 
 
+def _as_dtype(dtype: torch.dtype | str | None) -> torch.dtype | None:
+    """``torch.bfloat16`` or its name ``"bfloat16"`` (what a YAML recipe can say)."""
+    if dtype is None or isinstance(dtype, torch.dtype):
+        return dtype
+    allowed = ("float32", "bfloat16", "float16")
+    if dtype not in allowed:
+        raise ValueError(f"compute_dtype={dtype!r} is not allowed; choose one of {allowed} or null")
+    return getattr(torch, dtype)
+
+
 class CEMPlanner(TensorDictModuleBase):
     """CEM model-predictive control through a :class:`ContextualDynamics`, as a TorchRL policy.
 
@@ -89,7 +99,7 @@ class CEMPlanner(TensorDictModuleBase):
         num_particles: int | None = None,
         adaptive: bool = True,
         adaptive_window: int | None = None,
-        compute_dtype: torch.dtype | None = None,
+        compute_dtype: torch.dtype | str | None = None,
         generator: torch.Generator | None = None,
         observation_key: NestedKey = keys.OBSERVATION,
         history_key: NestedKey = keys.HISTORY,
@@ -127,7 +137,7 @@ class CEMPlanner(TensorDictModuleBase):
         ensemble_size = getattr(dynamics, "ensemble_size", 1)
         self.num_particles = num_particles or (20 if ensemble_size > 1 else 1)
         self.adaptive, self.adaptive_window = adaptive, adaptive_window
-        self.compute_dtype = compute_dtype
+        self.compute_dtype = _as_dtype(compute_dtype)
         self.generator = generator
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)

@@ -70,6 +70,40 @@ class RunCounters:
     history: list[dict[str, Any]] = field(default_factory=list)  # per-iteration scalars
 
 
+def _check_budget(
+    env_factory: DominoEnvFactory,
+    iterations: int,
+    trajectories_per_iteration: int,
+    epochs: int,
+    future_len: int,
+) -> None:
+    """One-line errors for budgets the loop cannot run, before any env or model work starts."""
+    for name, value in (
+        ("iterations", iterations),
+        ("trajectories_per_iteration", trajectories_per_iteration),
+        ("epochs", epochs),
+        ("future_len", future_len),
+    ):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"algo.{name}={value!r} must be a positive int")
+    window = env_factory.history_len + future_len
+    if env_factory.episode_len < window:
+        raise ValueError(
+            f"env.episode_len={env_factory.episode_len} is too short for one training window: it must be "
+            f">= history_len + future_len = {env_factory.history_len} + {future_len} = {window}"
+        )
+    if trajectories_per_iteration < 2:
+        raise ValueError(
+            f"algo.trajectories_per_iteration={trajectories_per_iteration} must be >= 2: InfoNCE needs "
+            "trajectories of at least two settings"
+        )
+    if trajectories_per_iteration % env_factory.num_workers:
+        raise ValueError(
+            f"algo.trajectories_per_iteration={trajectories_per_iteration} must be a multiple of "
+            f"env.num_workers={env_factory.num_workers} (each worker collects whole episodes)"
+        )
+
+
 class ModelBasedTrainer:
     """Runs Algorithm 1 for ``iterations`` iterations; every argument after ``*`` is a recipe value.
 
@@ -115,6 +149,7 @@ class ModelBasedTrainer:
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
+        _check_budget(env_factory, iterations, trajectories_per_iteration, epochs, future_len)
         self.model = context_model
         self.env_factory = env_factory
         self.logger = logger

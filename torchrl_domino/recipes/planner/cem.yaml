@@ -10,3 +10,4 @@ init_var: 0.25
 num_particles: null    # null: 1, or 20 for an ensemble
 adaptive: true         # pick the head with the lowest error over the recent history (T-MCL)
 adaptive_window: null  # null: the whole history
+compute_dtype: null    # "bfloat16": rollouts in bf16 (faster on CPUs with bf16 matmuls; docs/performance.md)

@@ -1,0 +1,146 @@
+"""The training entry point: a smoke run end to end, kill and resume, one-line errors, offline wandb."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_domino.train import build_trainer, main
+from torchrl_domino.training import NonFiniteLossError, RunLogger, checkpoint_path
+from torchrl_domino.training.config_checks import compose_config, group_options
+
+SMOKE = ["budget=smoke", "logger=csv", "progress=false"]
+
+
+def train_command(*overrides: str) -> list[str]:
+    return [sys.executable, "-m", "torchrl_domino.train", *overrides]
+
+
+def run_train(*overrides: str, timeout: int = 240) -> subprocess.CompletedProcess:
+    done = subprocess.run(train_command(*overrides), capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def csv_steps(run_dir: Path, key: str) -> list[int]:
+    lines = (run_dir / "csv" / "scalars" / f"{key}.csv").read_text().splitlines()
+    return [int(line.split(",")[0]) for line in lines]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    run_dir = tmp_path_factory.mktemp("smoke") / "run"
+    return run_dir, run_train(*SMOKE, f"hydra.run.dir={run_dir}")
+
+
+def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
+    run_dir, done = smoke_run
+    assert "split  setting  mass  length  return  1-step MSE  k-step MSE" in done.stdout
+    assert " test     mean " in done.stdout and "train     mean " in done.stdout
+    summary = json.loads((run_dir / "results.json").read_text())
+    # smoke: 3 iterations x 2 trajectories x 20 steps
+    assert (summary["iterations"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
+    assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
+    assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
+    test_rows = [r for r in summary["history"][-1]["results"] if r["split"] == "test"]
+    assert len(test_rows) == 2 and all(r["episode_len"] == 20 for r in test_rows)
+
+
+def test_a_killed_run_resumes_to_the_same_counts(smoke_run, tmp_path):
+    reference_dir, _ = smoke_run
+    run_dir = tmp_path / "killed"
+    # Slower collection so the kill lands between the first and the last checkpoint.
+    slow = [*SMOKE, "planner.population=256", "planner.iterations=4", f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(train_command(*slow), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 180
+    while not checkpoint_path(run_dir).is_file():
+        assert process.poll() is None, process.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "no checkpoint after 180 s"
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["iteration"]
+    assert 1 <= killed_at < 3, "the run ended before it could be killed"
+
+    run_train(f"resume={run_dir}")
+    resumed = json.loads((run_dir / "results.json").read_text())
+    reference = json.loads((reference_dir / "results.json").read_text())
+    for key in ("iterations", "frames", "gradient_steps", "buffer_size"):
+        assert resumed[key] == reference[key], key
+    assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]  # each iteration logged exactly once
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [
+        (["loss=dominoo"], "loss=dominoo is not an option; choose one of cadm, domino, mino, none, tmcl"),
+        (["env=mujoco"], "env=mujoco is not an option; choose one of ant_m_d,"),
+        (["algo.epoch=3"], "unknown config key 'algo.epoch'; the keys at 'algo' are: "),
+        (["algo.epochs=many"], "algo.epochs='many' has type str; expected int (the recipe's value is 50)"),
+        (["planner.adaptive=1"], "planner.adaptive=1 has type int; expected bool"),
+        (["env.env_id=domino_envs/Walker-v0", "logger=none"], "unknown env id 'domino_envs/Walker-v0'"),
+        (["env.episode_len=12", "logger=none"], "env.episode_len=12 is too short for one training window"),
+        (["algo.trajectories_per_iteration=3", "logger=none"], "must be a multiple of env.num_workers=2"),
+        (["resume=/nonexistent/run"], "resume=/nonexistent/run: no /nonexistent/run/.hydra/overrides.yaml"),
+    ],
+)
+def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["domino-train"])
+    run_dir = tmp_path / "run"
+    with pytest.raises(SystemExit) as error:
+        main([*overrides, f"hydra.run.dir={run_dir}"] if "resume" not in overrides[0] else overrides)
+    message = str(error.value.code)
+    assert message.startswith("error: ") and "\n" not in message
+    assert expected in message
+    assert not checkpoint_path(run_dir).exists()
+
+
+def test_every_recipe_composes_with_every_env():
+    for recipe in group_options("recipe"):
+        for env in group_options("env"):
+            cfg = compose_config([f"recipe={recipe}", f"env={env}"])
+            assert cfg.loss.preset == recipe.removeprefix("mb_")
+            assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
+
+
+def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):
+    cfg = compose_config(["budget=smoke", "logger=none", "progress=false"])
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.iterations = 1
+    trainer.train()
+    saved = checkpoint_path(tmp_path).read_bytes()
+
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.resume()
+    trainer.iterations = 2
+    prediction = trainer.model.loss.prediction_loss
+    original = prediction.forward
+    prediction.forward = lambda td: original(td).set("loss_prediction", torch.tensor(float("nan")))
+    with pytest.raises(NonFiniteLossError, match="loss_prediction became nan in iteration 1"):
+        trainer.train()
+    assert checkpoint_path(tmp_path).read_bytes() == saved
+
+
+def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_path):
+    before = dict(os.environ)
+    logger = RunLogger(tmp_path, exp_name="test", wandb=True, csv=True, config={"seed": 0})
+    assert dict(os.environ) == before  # TorchRL's WandbLogger sets WANDB_MODE; we restore it
+    logger.log({"eval/test/return": -150.0}, step=0)
+    logger.log({"eval/test/return": -120.0}, step=1)
+    logger.close()
+    assert dict(os.environ) == before
+    (run_file,) = tmp_path.glob("wandb/offline-run-*/run-*.wandb")
+    assert b"eval/test/return" in run_file.read_bytes()
+    assert csv_steps(tmp_path, "eval/test/return") == [0, 1]
+    sync = subprocess.run(
+        ["wandb", "sync", "--dry-run", str(run_file.parent)], capture_output=True, text=True, timeout=60
+    )
+    assert sync.returncode == 0 and "Would sync 1 run" in sync.stdout + sync.stderr

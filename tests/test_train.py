@@ -54,28 +54,32 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     assert len(test_rows) == 2 and all(r["episode_len"] == 20 for r in test_rows)
 
 
-def test_a_killed_run_resumes_to_the_same_counts(smoke_run, tmp_path):
-    reference_dir, _ = smoke_run
-    run_dir = tmp_path / "killed"
-    # Slower collection so the kill lands between the first and the last checkpoint.
-    slow = [*SMOKE, "planner.population=256", "planner.iterations=4", f"hydra.run.dir={run_dir}"]
-    process = subprocess.Popen(train_command(*slow), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
+    overrides = [*SMOKE, "algo.iterations=6"]  # six iterations: room to kill between checkpoints
+    reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
+    run_train(*overrides, f"hydra.run.dir={reference_dir}")
+    process = subprocess.Popen(
+        train_command(*overrides, f"hydra.run.dir={run_dir}"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.monotonic() + 180
     while not checkpoint_path(run_dir).is_file():
         assert process.poll() is None, process.stderr.read().decode()[-2000:]
         assert time.monotonic() < deadline, "no checkpoint after 180 s"
-        time.sleep(0.05)
+        time.sleep(0.01)
     process.send_signal(signal.SIGKILL)
     process.wait()
     killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["iteration"]
-    assert 1 <= killed_at < 3, "the run ended before it could be killed"
+    assert 1 <= killed_at < 6, f"killed after {killed_at} iterations"
+    assert not (run_dir / "results.json").exists()
 
     run_train(f"resume={run_dir}")
     resumed = json.loads((run_dir / "results.json").read_text())
     reference = json.loads((reference_dir / "results.json").read_text())
     for key in ("iterations", "frames", "gradient_steps", "buffer_size"):
         assert resumed[key] == reference[key], key
-    assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]  # each iteration logged exactly once
+    assert csv_steps(run_dir, "eval/test/return") == list(range(6))  # each iteration logged exactly once
 
 
 @pytest.mark.parametrize(

@@ -15,21 +15,36 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import hydra
 import torch
 import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_domino.training.checkpoint import CheckpointError, checkpoint_path
-from torchrl_domino.training.config_checks import CONFIG_NAME, RECIPES_DIR, ConfigError, check_overrides
-from torchrl_domino.training.model_based import NonFiniteLossError
+from torchrl_domino.training.config_checks import (
+    CONFIG_NAME,
+    RECIPES_DIR,
+    ConfigError,
+    check_overrides,
+    encoder_run_overrides,
+)
+from torchrl_domino.training.context_updater import NonFiniteLossError
+from torchrl_domino.training.encoder_sources import (
+    build_context_model_from_config,
+    freeze,
+    load_encoder_from_run,
+)
+from torchrl_domino.training.model_based import ModelBasedTrainer
+from torchrl_domino.training.ppo import PPOTrainer
 from torchrl_domino.training.report import format_table
+from torchrl_domino.training.run_logger import RunLogger
 
 WANDB_RUN_ID_FILE = "wandb_run_id"
 
@@ -60,17 +75,8 @@ def _unwrap(error: BaseException) -> BaseException:
     return error
 
 
-def build_trainer(cfg: DictConfig, run_dir: Path):
-    """Instantiates every component of ``cfg`` (each from its ``_target_``) into a trainer."""
-    env_factory = instantiate(cfg.env)
-    info = env_factory.info()
-    model = instantiate(cfg.loss)(
-        obs_dim=info.obs_dim,
-        act_dim=info.act_dim,
-        num_confounders=len(info.confounder_space.names),
-        encoder_factory=instantiate(cfg.encoder, _convert_="all"),
-        dynamics_factory=instantiate(cfg.dynamics, _convert_="all"),
-    )
+def build_logger(cfg: DictConfig, run_dir: Path) -> RunLogger:
+    """The ``logger`` of ``cfg``; a resumed run's wandb id is reused so ``wandb sync`` merges the two."""
     id_file = run_dir / WANDB_RUN_ID_FILE
     logger = instantiate(cfg.logger)(
         run_dir=run_dir,
@@ -79,16 +85,87 @@ def build_trainer(cfg: DictConfig, run_dir: Path):
         config=OmegaConf.to_container(cfg, resolve=True),
     )
     if logger.wandb_run_id is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
         id_file.write_text(logger.wandb_run_id)
-    return instantiate(cfg.algo)(
+    return logger
+
+
+def _encoder_source(cfg: DictConfig) -> str:
+    return cfg.encoder.get("source", "pretrain") if "_target_" not in cfg.encoder else "pretrain"
+
+
+def build_model_based(cfg: DictConfig, run_dir: Path, resuming: bool) -> ModelBasedTrainer:
+    """Algorithm 1: the loss preset's model, the planner and the env, in a ``ModelBasedTrainer``."""
+    if _encoder_source(cfg) != "pretrain":
+        raise ValueError(f"encoder source {_encoder_source(cfg)!r} works with algo=ppo only; use encoder=mlp")
+    env_factory = instantiate(cfg.env)
+    model = build_context_model_from_config(cfg, env_factory.info())
+    return instantiate(cfg.algo, _convert_="all")(
         model,
         instantiate(cfg.planner),
         env_factory,
-        logger,
+        build_logger(cfg, run_dir),
         run_dir,
         seed=cfg.seed,
         progress=cfg.progress,
     )
+
+
+def build_ppo(cfg: DictConfig, run_dir: Path, resuming: bool) -> PPOTrainer:
+    """Algorithm 2: a frozen encoder (from a run, pre-trained here, or none) and PPO over the env."""
+    env_factory = instantiate(cfg.env)
+    info = env_factory.info()
+    source = _encoder_source(cfg)
+    encoder, encoder_info = None, {"source": "none"}
+    if source == "run":
+        encoder, encoder_info = load_encoder_from_run(cfg.encoder.run_dir, info)
+    elif source == "pretrain":
+        model = build_context_model_from_config(cfg, info)
+        if model.context_encoder is None:
+            raise ValueError(
+                f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO"
+            )
+        if not resuming:  # a resumed run loads the pre-trained encoder from its checkpoint
+            instantiate(cfg.pretrain)(model, env_factory, seed=cfg.seed, progress=cfg.progress)
+        encoder, encoder_info = (
+            freeze(model.context_encoder),
+            {"source": "pretrain", "preset": model.preset.name},
+        )
+    elif source != "none":
+        raise ValueError(
+            f"encoder.source={source!r} is not allowed; choose one of run, none (or encoder=mlp)"
+        )
+    return instantiate(cfg.algo, _convert_="all")(
+        encoder,
+        env_factory,
+        build_logger(cfg, run_dir),
+        run_dir,
+        encoder_info,
+        seed=cfg.seed,
+        progress=cfg.progress,
+    )
+
+
+BUILDERS: dict[type, Callable[[DictConfig, Path, bool], Any]] = {
+    ModelBasedTrainer: build_model_based,
+    PPOTrainer: build_ppo,
+}
+
+
+def build_trainer(cfg: DictConfig, run_dir: Path, resuming: bool = False):
+    """Instantiates every component of ``cfg`` (each from its ``_target_``) into a trainer."""
+    trainer_class = get_class(cfg.algo._target_)
+    for base, builder in BUILDERS.items():
+        if issubclass(trainer_class, base):
+            return builder(cfg, run_dir, resuming)
+    raise ValueError(
+        f"algo._target_={cfg.algo._target_} is not a subclass of {', '.join(b.__name__ for b in BUILDERS)}"
+    )
+
+
+def _encoder_label(cfg: DictConfig, choices) -> str:
+    source = _encoder_source(cfg)
+    return {"none": "none", "run": "run-encoder"}.get(source, choices["loss"])
 
 
 def run(cfg: DictConfig) -> None:
@@ -96,7 +173,7 @@ def run(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     torch.manual_seed(cfg.seed)
     try:
-        trainer = build_trainer(cfg, run_dir)
+        trainer = build_trainer(cfg, run_dir, resuming=cfg.resume is not None)
         if cfg.resume is not None:
             trainer.resume()
     except (ValueError, TypeError, KeyError, InstantiationException) as error:
@@ -106,21 +183,16 @@ def run(cfg: DictConfig) -> None:
     except NonFiniteLossError as error:
         raise SystemExit(f"error: {error}") from None
     choices = HydraConfig.get().runtime.choices
+    method = choices["loss"] if choices["algo"] == "mb" else f"ppo+{_encoder_label(cfg, choices)}"
     title = (
-        f"{choices['loss']} on {cfg.env.env_id}, budget {choices['budget']}, seed {cfg.seed}: "
-        f"{trainer.counters.iteration} iterations, {trainer.counters.frames} frames, "
-        f"{trainer.counters.seconds:.0f} s"
+        f"{method} on {cfg.env.env_id}, budget {choices['budget']}, seed {cfg.seed}: "
+        f"{trainer.counters.frames} frames, {trainer.counters.seconds:.0f} s"
     )
     table = format_table(results, title)
     print(table)
-    summary = {
-        "iterations": trainer.counters.iteration,
-        "frames": trainer.counters.frames,
-        "gradient_steps": trainer.counters.gradient_steps,
-        "buffer_size": len(trainer.buffer),
-        "seconds": trainer.counters.seconds,
-        "history": trainer.counters.history,
-    }
+    summary = {"algo": choices["algo"], **trainer.counters.__dict__}
+    if hasattr(trainer, "buffer"):
+        summary["buffer_size"] = len(trainer.buffer)
     (run_dir / "results.json").write_text(json.dumps(summary, indent=1))
     (run_dir / "table.txt").write_text(table + "\n")
     if trainer.logger is not None:
@@ -134,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     """Checks the overrides (one-line errors), then hands them to Hydra."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        overrides = resume_overrides(argv)
+        overrides = encoder_run_overrides(resume_overrides(argv))
         check_overrides([o for o in overrides if not o.startswith("--")])
     except (ConfigError, CheckpointError) as error:
         raise SystemExit(f"error: {error}") from None

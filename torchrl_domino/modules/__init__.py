@@ -1,12 +1,14 @@
 """Models: the context encoder g_φ, the trajectory encoder h_w and the contextual dynamics f_ϕ."""
 
 from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet, transition_dim
+from torchrl_domino.modules.context_policy import ContextConditionedMLP, make_actor, make_critic
 from torchrl_domino.modules.dynamics import CONTEXT_MODES, ContextualDynamics, ContextualDynamicsNet
 from torchrl_domino.modules.normalizer import Normalizer
 from torchrl_domino.modules.trajectory_encoder import TrajectoryEncoder, TrajectoryEncoderNet
 
 __all__ = [
     "CONTEXT_MODES",
+    "ContextConditionedMLP",
     "ContextEncoder",
     "ContextEncoderNet",
     "ContextualDynamics",
@@ -14,5 +16,7 @@ __all__ = [
     "Normalizer",
     "TrajectoryEncoder",
     "TrajectoryEncoderNet",
+    "make_actor",
+    "make_critic",
     "transition_dim",
 ]

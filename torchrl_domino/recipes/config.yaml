@@ -12,6 +12,7 @@ defaults:
   - algo: mb
   - logger: wandb_offline
   - budget: paper
+  - algo_budget: ${algo}_${budget}   # the budget's sizes for this algo (algo_budget/<algo>_<budget>.yaml)
   - recipe: null
 
 seed: 0          # seeds torch, the planner, the batch sampler and every env

@@ -18,11 +18,27 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_domino.training.ppo import paper_ppo_frames
+
 RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
 CONFIG_NAME = "config"
-GROUPS = ("env", "encoder", "dynamics", "loss", "planner", "algo", "logger", "budget", "recipe")
+GROUPS = (
+    "env",
+    "encoder",
+    "dynamics",
+    "loss",
+    "planner",
+    "algo",
+    "logger",
+    "budget",
+    "algo_budget",
+    "recipe",
+)
 RUN_KEYS_WITHOUT_DEFAULT_TYPE = ("resume",)
-_MISSING = object()
+
+
+# Recipes read the paper's PPO budget per env through this resolver (algo_budget/ppo_paper.yaml).
+OmegaConf.register_new_resolver("domino_paper_ppo_frames", paper_ppo_frames, replace=True)
 
 
 class ConfigError(ValueError):
@@ -75,19 +91,46 @@ def _check_group(group: str, choice: Any) -> None:
     if group == "recipe" and choice is None:
         return
     if not isinstance(choice, str) or choice not in options:
-        raise ConfigError(f"{group}={choice} is not an option; choose one of {', '.join(options)}")
+        extra = " or a model-based run directory (algo=ppo)" if group == "encoder" else ""
+        raise ConfigError(f"{group}={choice} is not an option; choose one of {', '.join(options)}{extra}")
+
+
+def encoder_run_overrides(overrides: Sequence[str]) -> list[str]:
+    """``encoder=<run_dir>`` → ``encoder=checkpoint`` with that run's directory and history length."""
+    rewritten = []
+    for override in overrides:
+        key, _, value = override.partition("=")
+        if key != "encoder" or value in group_options("encoder") or "/" not in value:
+            rewritten.append(override)
+            continue
+        run_dir = Path(value).expanduser().resolve()
+        config_path = run_dir / ".hydra" / "config.yaml"
+        if not config_path.is_file():
+            raise ConfigError(f"encoder={value}: no {config_path}; give the directory of a model-based run")
+        history_len = OmegaConf.load(config_path).encoder.history_len
+        rewritten += [
+            "encoder=checkpoint",
+            f"encoder.run_dir={run_dir}",
+            f"encoder.history_len={history_len}",
+        ]
+    return rewritten
 
 
 def _check_key(base: DictConfig, key: str, value: Any) -> None:
     parent_key, _, leaf = key.rpartition(".")
     parent = OmegaConf.select(base, parent_key) if parent_key else base
-    if not isinstance(parent, DictConfig) or leaf not in parent:
+    if not isinstance(parent, DictConfig) or leaf not in list(parent.keys()):  # `in` skips ??? values
         where = f"'{parent_key}'" if parent_key else "the top level"
         known = ", ".join(sorted(str(k) for k in parent)) if isinstance(parent, DictConfig) else "none"
         raise ConfigError(f"unknown config key '{key}'; the keys at {where} are: {known}")
-    default = OmegaConf.to_container(parent, resolve=False)[leaf]
     if key in RUN_KEYS_WITHOUT_DEFAULT_TYPE:
         return
+    try:
+        default = OmegaConf.select(base, key, throw_on_missing=False)
+    except Exception:  # an interpolation only a running Hydra app resolves (hydra:...): no type to check
+        return
+    if isinstance(default, (DictConfig, ListConfig)):
+        default = OmegaConf.to_container(default, resolve=True)
     if not _same_kind(default, value):
         raise ConfigError(
             f"{key}={value!r} has type {_type_name(value)}; expected {_type_name(default)} "

@@ -117,7 +117,8 @@ def evaluate_settings(
     """Rolls ``policy`` for one episode in each env of the batched ``env`` and scores every setting.
 
     ``split_of[b]`` names env b's split (``"train"`` or ``"test"``) for the result rows;
-    ``confounder_names`` name the entries of the ``confounders`` key.
+    ``confounder_names`` name the entries of the ``confounders`` key. Without ``dynamics`` (a model-free
+    policy) the prediction errors are NaN.
     """
     bar = tqdm(total=episode_len, desc=description, leave=False, disable=not progress)
     rollout = env.rollout(
@@ -130,9 +131,12 @@ def evaluate_settings(
     bar.close()
     valid = first_episode_mask(rollout["next", "done"].squeeze(-1))
     returns = (rollout["next", "reward"].squeeze(-1) * valid).sum(-1)
-    one_step, multi_step = prediction_errors(
-        dynamics, context_encoder, rollout, valid, prediction_horizon, head_selector
-    )
+    if dynamics is not None:
+        one_step, multi_step = prediction_errors(
+            dynamics, context_encoder, rollout, valid, prediction_horizon, head_selector
+        )
+    else:  # a model-free policy: there is no model to score
+        one_step = multi_step = torch.full_like(returns, float("nan"))
     confounders = rollout[keys.CONFOUNDERS][:, 0]
     setting_ids = rollout[keys.SETTING_ID][:, 0].reshape(-1)
     results = []

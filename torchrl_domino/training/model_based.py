@@ -24,9 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
-from torch import Tensor
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
@@ -38,24 +35,18 @@ from torchrl_domino.objectives import ContextModel
 from torchrl_domino.planners import CEMPlanner
 from torchrl_domino.probing import fit_normalizers
 from torchrl_domino.training.checkpoint import (
-    CHECKPOINT_DIR,
     load_checkpoint,
     restore_rng_states,
     rng_states,
     save_checkpoint,
 )
+from torchrl_domino.training.collection import collect_steps
+from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
 from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
+from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
-
-# Keys the env writes for the policy that the buffer does not need: the sampler rebuilds histories
-# from the stored steps, so storing them would only multiply memory by H.
-_NOT_STORED = (keys.HISTORY, keys.HISTORY_MASK, ("next", keys.HISTORY), ("next", keys.HISTORY_MASK))
-
-
-class NonFiniteLossError(RuntimeError):
-    """A loss became NaN or inf; the run stops and keeps its last good checkpoint."""
 
 
 @dataclass
@@ -191,14 +182,7 @@ class ModelBasedTrainer:
             drop_short_trajectories=True,  # early terminations and the cut at a batch's end
             generator=self.sampler_generator,
         )
-        encoder_params = [
-            p
-            for module in (context_model.context_encoder, context_model.trajectory_encoder)
-            if module is not None
-            for p in module.parameters()
-        ]
-        self.encoder_optimizer = torch.optim.Adam(encoder_params, lr=lr) if encoder_params else None
-        self.dynamics_optimizer = torch.optim.Adam(context_model.dynamics.parameters(), lr=lr)
+        self.updater = ContextModelUpdater(context_model, lr)
         self._train_settings = evaluation_settings(info.confounder_space, "train", eval_train_settings)
         self._test_settings = evaluation_settings(info.confounder_space, "test", eval_test_settings)
         self._collection_env: EnvBase | None = None
@@ -213,17 +197,13 @@ class ModelBasedTrainer:
         }
         return {name: module for name, module in parts.items() if module is not None}
 
-    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        parts = {"encoder": self.encoder_optimizer, "dynamics": self.dynamics_optimizer}
-        return {name: opt for name, opt in parts.items() if opt is not None}
-
     def state_dict(self) -> dict[str, Any]:
         return {
             "kind": "model_based",
             "env_id": self.info.env_id,
             "preset": self.model.preset.name,
             "modules": {name: m.state_dict() for name, m in self._modules().items()},
-            "optimizers": {name: o.state_dict() for name, o in self._optimizers().items()},
+            "optimizers": self.updater.state_dict(),
             "buffer": self.buffer[: len(self.buffer)] if len(self.buffer) else None,
             "counters": self.counters.__dict__,
             "rng": rng_states(self.planner_generator, self.sampler_generator),
@@ -232,8 +212,7 @@ class ModelBasedTrainer:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for name, module in self._modules().items():
             module.load_state_dict(state["modules"][name])
-        for name, optimizer in self._optimizers().items():
-            optimizer.load_state_dict(state["optimizers"][name])
+        self.updater.load_state_dict(state["optimizers"])
         if state["buffer"] is not None:
             self.buffer.extend(state["buffer"])
         self.counters = RunCounters(**state["counters"])
@@ -251,7 +230,7 @@ class ModelBasedTrainer:
     # -- the loop ------------------------------------------------------------------------------------
     def train(self) -> list[SettingResult]:
         """Runs the remaining iterations; returns the last evaluation's per-setting results."""
-        self._log_pending()
+        log_pending(self.run_dir, self.logger, self.counters.history)
         try:
             while self.counters.iteration < self.iterations:
                 start = time.perf_counter()
@@ -261,7 +240,7 @@ class ModelBasedTrainer:
                 self.counters.history.append({"scalars": scalars, "results": [r.as_dict() for r in results]})
                 self.counters.iteration += 1
                 save_checkpoint(self.run_dir, self.state_dict())
-                self._log_pending()
+                log_pending(self.run_dir, self.logger, self.counters.history)
         finally:
             self.close()
         last = self.counters.history[-1]["results"] if self.counters.history else []
@@ -280,26 +259,16 @@ class ModelBasedTrainer:
         env.set_seed(self._env_seed(iteration))
         policy = RandomPolicy(env.action_spec) if iteration == 0 else self.planner
         self.planner.reset_plans()
-        steps_per_batch = self.collect_chunk * self.env_factory.num_workers
-        collector = Collector(
+        data = collect_steps(
             env,
             policy,
-            frames_per_batch=steps_per_batch,
-            total_frames=self.frames_per_iteration,
-            auto_register_policy_transforms=False,  # the planner reads episode starts from history_mask
+            self.frames_per_iteration,
+            self.collect_chunk,
+            self.counters.next_traj_id,
+            description=f"iter {iteration}: collecting ({'random' if iteration == 0 else 'planner'})",
+            progress=self.progress,
         )
-        batches = []
-        with tqdm(
-            total=self.frames_per_iteration,
-            desc=f"iter {iteration}: collecting ({'random' if iteration == 0 else 'planner'})",
-            disable=not self.progress,
-            leave=False,
-        ) as bar:
-            for batch in collector:
-                batches.append(batch.exclude(*_NOT_STORED))
-                bar.update(batch.numel())
-        collector.shutdown(close_env=False)
-        data = self._as_stored_steps(batches)
+        self.counters.next_traj_id = int(data.get(keys.TRAJ_IDS).max()) + 1
         self.buffer.extend(data)
         self.counters.frames += data.numel()
         reward = data["next", "reward"]
@@ -310,56 +279,25 @@ class ModelBasedTrainer:
             "collect/return_per_episode": float(reward.sum() / episodes),
         }
 
-    def _as_stored_steps(self, batches: list[TensorDictBase]) -> TensorDictBase:
-        """Concatenates one iteration's batches in time, env by env, so every trajectory is contiguous
-        in storage (what ``SliceSampler`` needs), and makes trajectory ids unique across iterations."""
-        time_dim = batches[0].batch_dims - 1
-        data = torch.cat(batches, dim=time_dim).reshape(-1)
-        traj_ids = data.get(keys.TRAJ_IDS)
-        data.set(keys.TRAJ_IDS, traj_ids - traj_ids.min() + self.counters.next_traj_id)
-        self.counters.next_traj_id = int(data.get(keys.TRAJ_IDS).max()) + 1
-        return data
-
     def _train_epochs(self, iteration: int) -> dict[str, float]:
         steps = self.epochs * math.ceil(len(self.buffer) / self.batch_size)
         sums: dict[str, float] = {}
         for _ in tqdm(
             range(steps), desc=f"iter {iteration}: training", disable=not self.progress, leave=False
         ):
-            for name, value in self._update(self.sampler.sample(), iteration).items():
+            try:
+                losses = self.updater.step(self.sampler.sample(), where=f"iteration {iteration}")
+            except NonFiniteLossError as error:
+                raise NonFiniteLossError(
+                    f"{error}; the run stopped and kept its last good checkpoint "
+                    f"({self.counters.iteration} iterations) in {self.run_dir}"
+                ) from None
+            for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + value
         self.counters.gradient_steps += steps
         scalars = {f"train/{name}": total / max(steps, 1) for name, total in sums.items()}
         scalars["train/gradient_steps"] = float(self.counters.gradient_steps)
         return scalars
-
-    def _update(self, batch: TensorDictBase, iteration: int) -> dict[str, float]:
-        """One step of Algorithm 1: φ ← φ − α∇L_NCE, then (φ, ϕ) ← (φ, ϕ) − α∇L_pred."""
-        loss = self.model.loss
-        out: dict[str, float] = {}
-        if loss.infonce_loss is not None:
-            infonce = loss.infonce_weight * loss.infonce_loss(batch)["loss_infonce"]
-            self._check_finite("loss_infonce", infonce, iteration)
-            self.encoder_optimizer.zero_grad()
-            infonce.backward()
-            self.encoder_optimizer.step()
-            out["loss_infonce"] = float(infonce.detach())
-        prediction = loss.prediction_weight * loss.prediction_loss(batch)["loss_prediction"]
-        self._check_finite("loss_prediction", prediction, iteration)
-        for optimizer in self._optimizers().values():
-            optimizer.zero_grad()
-        prediction.backward()
-        for optimizer in self._optimizers().values():
-            optimizer.step()
-        out["loss_prediction"] = float(prediction.detach())
-        return out
-
-    def _check_finite(self, name: str, value: Tensor, iteration: int) -> None:
-        if not bool(torch.isfinite(value)):
-            raise NonFiniteLossError(
-                f"{name} became {float(value)} in iteration {iteration}; the run stopped and kept its "
-                f"last good checkpoint ({self.counters.iteration} iterations) in {self.run_dir}"
-            )
 
     def _evaluate(self, iteration: int) -> list[SettingResult]:
         env = self._evaluation_env_built()
@@ -396,17 +334,6 @@ class ModelBasedTrainer:
         if self._evaluation_env is None:
             self._evaluation_env = self.env_factory.evaluation_env(self._train_settings + self._test_settings)
         return self._evaluation_env
-
-    def _log_pending(self) -> None:
-        """Logs the iterations the checkpoint holds but the loggers have not seen (after a kill between
-        the two), so a resumed run's logs have every iteration exactly once."""
-        marker = self.run_dir / CHECKPOINT_DIR / "logged_iterations"
-        logged = int(marker.read_text()) if marker.is_file() else 0
-        if self.logger is not None:
-            for index in range(logged, len(self.counters.history)):
-                self.logger.log(self.counters.history[index]["scalars"], step=index)
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.write_text(str(len(self.counters.history)))
 
     def close(self) -> None:
         for env in (self._collection_env, self._evaluation_env):

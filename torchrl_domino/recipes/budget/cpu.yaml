@@ -1,16 +1,1 @@
-# @package _global_
-# A reduced budget for 2 CPU cores: about three minutes on Pendulum-m-l (docs/results.md has the timings).
-# Fewer iterations, trajectories and epochs (with a larger learning rate to match), shorter and smaller
-# CEM rounds in bfloat16, and two train settings evaluated beside all the test settings.
-algo:
-  iterations: 3
-  trajectories_per_iteration: 4
-  epochs: 20
-  lr: 1.0e-3
-  eval_train_settings: 2
-planner:
-  horizon: 15
-  population: 100
-  num_elites: 20
-  iterations: 3
-  compute_dtype: bfloat16
+# A reduced budget for 2 CPU cores (minutes). What it sets depends on the algo: see algo_budget/<algo>_cpu.yaml.

@@ -1,0 +1,30 @@
+# @package _global_
+# Model-free training, Algorithm 2 (torchrl_domino.training.PPOTrainer): PPO on pi(a | s, c) with a
+# frozen context encoder (App. D.2). The budget group sets total_frames and eval_every.
+algo:
+  _target_: torchrl_domino.training.PPOTrainer
+  _partial_: true
+  total_frames: 500000       # paper: 0.5M on CartPole and Pendulum, 5M on the MuJoCo envs
+  rollout_len: 200           # steps per env per update (App. D.2)
+  epochs: 8                  # passes per update (App. D.2)
+  minibatches: 4             # minibatches per pass (App. D.2)
+  lr: 5.0e-4                 # Adam (App. D.2)
+  gamma: 0.99
+  lmbda: 0.95
+  entropy_coeff: 0.01
+  loss: klpen                # klpen: the KL penalty of Algorithm 2; clip: ClipPPOLoss
+  hidden_sizes: [64, 64]     # actor and critic MLPs (tanh)
+  max_grad_norm: 0.5
+  eval_every: 10000          # frames between evaluations (App. D.2)
+  eval_train_settings: 8
+  eval_test_settings: null
+# The pre-training stage, used when encoder=mlp: fits the loss preset's encoder on random episodes of
+# the train settings before PPO starts (encoder=<run_dir> loads one instead, encoder=none skips it).
+pretrain:
+  _target_: torchrl_domino.training.EncoderPretraining
+  episodes: 20
+  epochs: 50
+  lr: 1.0e-3
+  batch_size: 128
+  num_negatives: 15
+  future_len: 5

@@ -1,0 +1,20 @@
+# @package _global_
+# Seconds, for tests: it checks that everything runs, not that anything learns.
+env:
+  episode_len: 20
+algo:
+  iterations: 3
+  trajectories_per_iteration: 2
+  epochs: 1
+  batch_size: 16
+  lr: 1.0e-3
+  num_negatives: 3
+  eval_train_settings: 1
+  eval_test_settings: 2
+  prediction_horizon: 3
+  collect_chunk: 10
+planner:
+  horizon: 5
+  population: 16
+  num_elites: 4
+  iterations: 2

@@ -1,0 +1,9 @@
+# @package _global_
+# PPO+MINO (Sec. 4.3, App. D.2): the MINO encoder, pre-trained on random episodes of the train settings
+# and frozen, conditions PPO. Pick the env beside it (encoder=<run_dir> uses a model-based run's):
+#   python -m torchrl_domino.train recipe=ppo_mino env=cartpole_swingup_f_l
+defaults:
+  - override /loss: mino
+  - override /encoder: mlp
+  - override /algo: ppo
+  - override /budget: paper

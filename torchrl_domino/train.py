@@ -14,6 +14,7 @@ The run directory (``hydra.run.dir``) holds ``.hydra/`` (the resolved config and
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -171,6 +172,7 @@ def _encoder_label(cfg: DictConfig, choices) -> str:
 def run(cfg: DictConfig) -> None:
     """The Hydra task: build, (resume,) train, print the table, write ``results.json``."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the table
     torch.manual_seed(cfg.seed)
     try:
         trainer = build_trainer(cfg, run_dir, resuming=cfg.resume is not None)

@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, RewardSum, TransformedEnv
+from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import ClipPPOLoss, KLPENPPOLoss
 from torchrl.objectives.value import GAE
@@ -161,13 +161,16 @@ class PPOTrainer:
         self._evaluation_env: EnvBase | None = None
 
     # -- envs ----------------------------------------------------------------------------------------
-    def _with_context(self, env: EnvBase) -> EnvBase:
-        return TransformedEnv(env, ContextTransform(self.encoder)) if self.encoder is not None else env
+    def _with_context(self, env: EnvBase, *extra: Transform) -> EnvBase:
+        transforms = [ContextTransform(self.encoder)] if self.encoder is not None else []
+        transforms += extra
+        # auto_unwrap: a plain (one-worker) env is itself a TransformedEnv; its transforms and ours
+        # become one Compose.
+        return TransformedEnv(env, Compose(*transforms), auto_unwrap=True) if transforms else env
 
     def _env_built(self) -> EnvBase:
         if getattr(self, "_collection_env", None) is None:
-            env = self._with_context(self.env_factory.collection_env("train"))
-            self._collection_env = TransformedEnv(env, RewardSum())
+            self._collection_env = self._with_context(self.env_factory.collection_env("train"), RewardSum())
         return self._collection_env
 
     def _evaluation_env_built(self) -> EnvBase:

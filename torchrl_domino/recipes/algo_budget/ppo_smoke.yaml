@@ -11,7 +11,7 @@ algo:
   eval_train_settings: 1
   eval_test_settings: 2
 pretrain:
-  episodes: 2
+  episodes: 4
   epochs: 1
   batch_size: 16
   num_negatives: 3

@@ -1,0 +1,130 @@
+"""algo=ppo: smoke runs with each encoder source and on every env, the context reaching the actor, the
+frozen encoder, and kill-and-resume."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from test_train import SMOKE, run_train, train_command
+from torchrl.data import Bounded
+
+from torchrl_domino.modules import make_actor
+from torchrl_domino.train import build_trainer
+from torchrl_domino.training import PPOTrainer, checkpoint_path
+from torchrl_domino.training.config_checks import compose_config, group_options
+from torchrl_domino.training.encoder_sources import load_encoder_from_run
+
+
+@pytest.fixture(scope="module")
+def model_based_run(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("mb") / "run"
+    run_train(*SMOKE, "loss=mino", f"hydra.run.dir={run_dir}")
+    return run_dir
+
+
+@pytest.mark.parametrize(
+    ("overrides", "label"),
+    [
+        (["recipe=ppo_domino"], "ppo+domino"),  # the encoder is pre-trained before PPO
+        (["recipe=ppo_none"], "ppo+none"),  # plain PPO
+        ([], "ppo+run-encoder"),  # encoder=<run_dir>, filled in below
+    ],
+)
+def test_a_smoke_ppo_run_with_each_encoder_source(overrides, label, model_based_run, tmp_path):
+    if not overrides:
+        overrides = ["recipe=ppo_mino", f"encoder={model_based_run}"]
+    run_dir = tmp_path / "run"
+    done = run_train(*overrides, *SMOKE, f"hydra.run.dir={run_dir}")
+    assert done.stdout.startswith(f"{label} on domino_envs/Pendulum-m-l-v0, budget smoke")
+    assert "split  setting  mass  length  return" in done.stdout and "MSE" not in done.stdout
+    summary = json.loads((run_dir / "results.json").read_text())
+    assert (summary["frames"], summary["updates"]) == (160, 4)  # 4 updates of 2 envs x 20 steps
+    assert [entry["frames"] for entry in summary["history"]] == [40, 120, 160]
+
+
+def test_an_encoder_from_another_env_is_refused(model_based_run, tmp_path):
+    done = subprocess.run(
+        train_command("recipe=ppo_domino", f"encoder={model_based_run}", "env=cartpole_swingup_f_l", *SMOKE),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode != 0
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"error: encoder={model_based_run} was trained on domino_envs/Pendulum-m-l-v0; this recipe's env "
+        "is domino_envs/CartPoleSwingUp-f-l-v0"
+    )
+
+
+def test_the_encoder_loaded_from_a_run_is_the_runs_own(model_based_run):
+    from torchrl_domino.training.envs import env_info
+
+    encoder, source = load_encoder_from_run(model_based_run, env_info("domino_envs/Pendulum-m-l-v0"))
+    saved = torch.load(checkpoint_path(model_based_run), weights_only=False)["modules"]["context_encoder"]
+    assert all(torch.equal(encoder.state_dict()[k], v) for k, v in saved.items())
+    assert source["preset"] == "mino" and not any(p.requires_grad for p in encoder.parameters())
+
+
+def test_the_context_reaches_the_actor():
+    spec = Bounded(-2.0, 2.0, shape=(1,))
+    actor = make_actor(obs_dim=3, context_size=20, action_spec=spec)
+    obs = torch.randn(5, 3)
+    first = actor(TensorDict({"observation": obs, "context": torch.randn(5, 2, 10)}, [5]))
+    second = actor(TensorDict({"observation": obs, "context": torch.randn(5, 2, 10)}, [5]))
+    assert not torch.allclose(first["loc"], second["loc"])
+    assert not torch.allclose(first["scale"], second["scale"])
+
+
+def test_the_encoder_stays_frozen_during_ppo(tmp_path):
+    cfg = compose_config(["recipe=ppo_domino", *SMOKE])
+    trainer = build_trainer(cfg, tmp_path)
+    assert isinstance(trainer, PPOTrainer)
+    before = {k: v.clone() for k, v in trainer.encoder.state_dict().items()}
+    optimized = {id(p) for group in trainer.optimizer.param_groups for p in group["params"]}
+    assert not optimized & {id(p) for p in trainer.encoder.parameters()}
+    trainer.train()
+    after = trainer.encoder.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert not any(p.requires_grad for p in trainer.encoder.parameters())
+
+
+@pytest.mark.parametrize("env", group_options("env"))
+def test_ppo_runs_on_every_env(env, tmp_path):
+    cfg = compose_config(["recipe=ppo_domino", f"env={env}", *SMOKE, "logger=none", "env.num_workers=1"])
+    trainer = build_trainer(cfg, tmp_path)
+    results = trainer.train()
+    assert trainer.counters.frames == 160 and len(results) == 3
+    assert all(r.episode_len <= 20 and r.episode_return == r.episode_return for r in results)
+
+
+def test_a_killed_ppo_run_resumes_to_the_same_counts(tmp_path):
+    overrides = ["recipe=ppo_none", *SMOKE, "algo.total_frames=800", "algo.eval_every=400"]
+    reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
+    run_train(*overrides, f"hydra.run.dir={reference_dir}")
+    process = subprocess.Popen(
+        train_command(*overrides, f"hydra.run.dir={run_dir}"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 180
+    while not checkpoint_path(run_dir).is_file():
+        assert process.poll() is None, process.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "no checkpoint after 180 s"
+        time.sleep(0.01)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["frames"]
+    assert 40 <= killed_at < 800, f"killed after {killed_at} frames"
+
+    run_train(f"resume={run_dir}")
+    resumed = json.loads((run_dir / "results.json").read_text())
+    reference = json.loads((reference_dir / "results.json").read_text())
+    assert (resumed["frames"], resumed["updates"]) == (reference["frames"], reference["updates"]) == (800, 20)
+    assert [h["frames"] for h in resumed["history"]] == [h["frames"] for h in reference["history"]]

@@ -148,3 +148,15 @@ def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_
         ["wandb", "sync", "--dry-run", str(run_file.parent)], capture_output=True, text=True, timeout=60
     )
     assert sync.returncode == 0 and "Would sync 1 run" in sync.stdout + sync.stderr
+
+
+def test_hydra_flags_pass_through(tmp_path):
+    done = subprocess.run(
+        train_command("--cfg", "job", "budget=smoke", f"hydra.run.dir={tmp_path / 'run'}"),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "trajectories_per_iteration: 2" in done.stdout  # the composed config, printed
+    assert not (tmp_path / "run").exists()  # and nothing run

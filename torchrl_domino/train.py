@@ -209,7 +209,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         overrides = encoder_run_overrides(resume_overrides(argv))
-        check_overrides([o for o in overrides if not o.startswith("--")])
+        # Hydra's own flags (--cfg job, --help, -m, ...) pass through; overrides are key=value or ~key.
+        check_overrides([o for o in overrides if not o.startswith("-") and ("=" in o or o.startswith("~"))])
     except (ConfigError, CheckpointError) as error:
         raise SystemExit(f"error: {error}") from None
     sys.argv = [sys.argv[0], *overrides]

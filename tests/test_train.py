@@ -47,7 +47,7 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     assert " test     mean " in done.stdout and "train     mean " in done.stdout
     summary = json.loads((run_dir / "results.json").read_text())
     # smoke: 3 iterations x 2 trajectories x 20 steps
-    assert (summary["iterations"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
+    assert (summary["iteration"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
     test_rows = [r for r in summary["history"][-1]["results"] if r["split"] == "test"]
@@ -77,7 +77,7 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
     run_train(f"resume={run_dir}")
     resumed = json.loads((run_dir / "results.json").read_text())
     reference = json.loads((reference_dir / "results.json").read_text())
-    for key in ("iterations", "frames", "gradient_steps", "buffer_size"):
+    for key in ("iteration", "frames", "gradient_steps", "buffer_size"):
         assert resumed[key] == reference[key], key
     assert csv_steps(run_dir, "eval/test/return") == list(range(6))  # each iteration logged exactly once
 
@@ -109,10 +109,18 @@ def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, t
 
 def test_every_recipe_composes_with_every_env():
     for recipe in group_options("recipe"):
+        algo, _, method = recipe.partition("_")
         for env in group_options("env"):
             cfg = compose_config([f"recipe={recipe}", f"env={env}"])
-            assert cfg.loss.preset == recipe.removeprefix("mb_")
-            assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
+            if algo == "mb":
+                assert cfg.loss.preset == method
+                assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
+            else:
+                assert cfg.algo._target_.endswith("PPOTrainer")
+                frames = 500_000 if env in ("pendulum_m_l", "cartpole_swingup_f_l") else 5_000_000
+                assert cfg.algo.total_frames == frames  # App. D.2, through the resolver
+                assert (cfg.algo.rollout_len, cfg.algo.epochs, cfg.algo.minibatches) == (200, 8, 4)
+                assert cfg.encoder.get("source", "pretrain") == ("none" if method == "none" else "pretrain")
 
 
 def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):

@@ -36,3 +36,10 @@ def test_the_wheel_holds_every_recipe_file(tmp_path):
     assert expected and expected <= names, sorted(expected - names)
     assert {path.split("/")[2] for path in expected if path.count("/") == 3} == set(GROUPS)
     assert "torchrl_domino/train.py" in names and "domino_envs/__init__.py" in names
+
+
+def test_the_console_script_points_at_the_entry_point():
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "domino-train"]
+    assert script.value == "torchrl_domino.train:main"

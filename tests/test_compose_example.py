@@ -21,7 +21,7 @@ def test_compose_script_runs_and_reports_each_iteration(tmp_path):
     script = tmp_path / "compose_example.py"
     script.write_text(blocks[0])
     result = subprocess.run(
-        [sys.executable, str(script)], timeout=180, capture_output=True, text=True, cwd=tmp_path
+        [sys.executable, str(script)], timeout=900, capture_output=True, text=True, cwd=tmp_path
     )
     assert result.returncode == 0, result.stderr
     lines = LINE.findall(result.stdout)

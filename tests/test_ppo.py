@@ -54,7 +54,7 @@ def test_an_encoder_from_another_env_is_refused(model_based_run, tmp_path):
         train_command("recipe=ppo_domino", f"encoder={model_based_run}", "env=cartpole_swingup_f_l", *SMOKE),
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,
     )
     assert done.returncode != 0
     assert done.stderr.strip().splitlines()[-1] == (

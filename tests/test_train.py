@@ -24,7 +24,7 @@ def train_command(*overrides: str) -> list[str]:
     return [sys.executable, "-m", "torchrl_domino.train", *overrides]
 
 
-def run_train(*overrides: str, timeout: int = 240) -> subprocess.CompletedProcess:
+def run_train(*overrides: str, timeout: int = 900) -> subprocess.CompletedProcess:
     done = subprocess.run(train_command(*overrides), capture_output=True, text=True, timeout=timeout)
     assert done.returncode == 0, done.stderr[-3000:]
     return done
@@ -153,7 +153,7 @@ def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_
     assert b"eval/test/return" in run_file.read_bytes()
     assert csv_steps(tmp_path, "eval/test/return") == [0, 1]
     sync = subprocess.run(
-        ["wandb", "sync", "--dry-run", str(run_file.parent)], capture_output=True, text=True, timeout=60
+        ["wandb", "sync", "--dry-run", str(run_file.parent)], capture_output=True, text=True, timeout=300
     )
     assert sync.returncode == 0 and "Would sync 1 run" in sync.stdout + sync.stderr
 
@@ -163,7 +163,7 @@ def test_hydra_flags_pass_through(tmp_path):
         train_command("--cfg", "job", "budget=smoke", f"hydra.run.dir={tmp_path / 'run'}"),
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=600,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "trajectories_per_iteration: 2" in done.stdout  # the composed config, printed

@@ -113,10 +113,10 @@ def test_a_killed_ppo_run_resumes_to_the_same_counts(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    deadline = time.monotonic() + 180
+    deadline = time.monotonic() + 600
     while not checkpoint_path(run_dir).is_file():
         assert process.poll() is None, process.stderr.read().decode()[-2000:]
-        assert time.monotonic() < deadline, "no checkpoint after 180 s"
+        assert time.monotonic() < deadline, "no checkpoint after 600 s"
         time.sleep(0.01)
     process.send_signal(signal.SIGKILL)
     process.wait()

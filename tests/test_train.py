@@ -153,7 +153,10 @@ def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_
     assert b"eval/test/return" in run_file.read_bytes()
     assert csv_steps(tmp_path, "eval/test/return") == [0, 1]
     sync = subprocess.run(
-        ["wandb", "sync", "--dry-run", str(run_file.parent)], capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "wandb", "sync", "--dry-run", str(run_file.parent)],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert sync.returncode == 0 and "Would sync 1 run" in sync.stdout + sync.stderr
 

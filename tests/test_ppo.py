@@ -4,15 +4,13 @@ frozen encoder, and kill-and-resume."""
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 import torch
 from tensordict import TensorDict
-from test_train import SMOKE, run_train, train_command
+from test_train import SMOKE, kill_after_first_checkpoint, run_train, train_command
 from torchrl.data import Bounded
 
 from torchrl_domino.modules import make_actor
@@ -108,19 +106,7 @@ def test_a_killed_ppo_run_resumes_to_the_same_counts(tmp_path):
     overrides = ["recipe=ppo_none", *SMOKE, "algo.total_frames=800", "algo.eval_every=400"]
     reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
     run_train(*overrides, f"hydra.run.dir={reference_dir}")
-    process = subprocess.Popen(
-        train_command(*overrides, f"hydra.run.dir={run_dir}"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 600
-    while not checkpoint_path(run_dir).is_file():
-        assert process.poll() is None, process.stderr.read().decode()[-2000:]
-        assert time.monotonic() < deadline, "no checkpoint after 600 s"
-        time.sleep(0.01)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["frames"]
+    killed_at = kill_after_first_checkpoint(overrides, run_dir)["frames"]
     assert 40 <= killed_at < 800, f"killed after {killed_at} frames"
 
     run_train(f"resume={run_dir}")

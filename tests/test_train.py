@@ -35,6 +35,23 @@ def csv_steps(run_dir: Path, key: str) -> list[int]:
     return [int(line.split(",")[0]) for line in lines]
 
 
+def kill_after_first_checkpoint(overrides: list[str], run_dir: Path) -> dict:
+    """Starts a run, SIGKILLs it as soon as its first checkpoint exists; returns the saved counters."""
+    process = subprocess.Popen(
+        train_command(*overrides, f"hydra.run.dir={run_dir}"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 600
+    while not checkpoint_path(run_dir).is_file():
+        assert process.poll() is None, process.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "no checkpoint after 600 s"
+        time.sleep(0.01)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    return torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
@@ -58,19 +75,7 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
     overrides = [*SMOKE, "algo.iterations=6"]  # six iterations: room to kill between checkpoints
     reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
     run_train(*overrides, f"hydra.run.dir={reference_dir}")
-    process = subprocess.Popen(
-        train_command(*overrides, f"hydra.run.dir={run_dir}"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 600
-    while not checkpoint_path(run_dir).is_file():
-        assert process.poll() is None, process.stderr.read().decode()[-2000:]
-        assert time.monotonic() < deadline, "no checkpoint after 600 s"
-        time.sleep(0.01)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["iteration"]
+    killed_at = kill_after_first_checkpoint(overrides, run_dir)["iteration"]
     assert 1 <= killed_at < 6, f"killed after {killed_at} iterations"
     assert not (run_dir / "results.json").exists()
 

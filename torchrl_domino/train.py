@@ -62,7 +62,6 @@ def resume_overrides(overrides: Sequence[str]) -> list[str]:
     saved = run_dir / ".hydra" / "overrides.yaml"
     if not saved.is_file():
         raise CheckpointError(f"resume={run_dir}: no {saved}; is it the directory of a torchrl_domino run?")
-    checkpoint_path(run_dir)  # resolved early so a missing checkpoint is reported before any work
     if not checkpoint_path(run_dir).is_file():
         raise CheckpointError(f"resume={run_dir}: no checkpoint at {checkpoint_path(run_dir)}")
     original = [o for o in yaml.safe_load(saved.read_text()) or [] if not o.startswith("hydra.run.dir=")]

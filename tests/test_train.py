@@ -152,7 +152,7 @@ def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_
     assert dict(os.environ) == before  # TorchRL's WandbLogger sets WANDB_MODE; we restore it
     logger.log({"eval/test/return": -150.0}, step=0)
     logger.log({"eval/test/return": -120.0}, step=1)
-    logger.close()
+    logger.close(wait_for_files=True)
     assert dict(os.environ) == before
     (run_file,) = tmp_path.glob("wandb/offline-run-*/run-*.wandb")
     assert b"eval/test/return" in run_file.read_bytes()

@@ -197,7 +197,7 @@ def run(cfg: DictConfig) -> None:
     (run_dir / "results.json").write_text(json.dumps(summary, indent=1))
     (run_dir / "table.txt").write_text(table + "\n")
     if trainer.logger is not None:
-        trainer.logger.close()
+        trainer.logger.close(wait_for_files=True)
 
 
 _hydra_main = hydra.main(config_path=str(RECIPES_DIR), config_name=CONFIG_NAME, version_base="1.3")(run)

@@ -89,9 +89,21 @@ class RunLogger:
             for name, value in metrics.items():
                 logger.log_scalar(name, float(value), step=step)
 
-    def close(self) -> None:
-        """Finishes the wandb run (its offline files are complete afterwards)."""
+    def close(self, wait_for_files: bool = False) -> None:
+        """Finishes the wandb run.
+
+        Args:
+            wait_for_files: also shut down the process's wandb service, which returns only once the
+                offline ``.wandb`` file is written to disk. ``run.finish()`` alone can return before the
+                service has flushed it (seen in CI: a 7-byte header and no records), and wandb's own
+                ``atexit`` teardown is unreliable in processes that fork, as ``ParallelEnv`` does. It ends
+                every wandb run of the process, so only the owner of the process (the entry point) sets it.
+        """
         for logger in self.loggers:
             if isinstance(logger, WandbLogger):
                 with _preserved_environment():
                     logger.experiment.finish()
+                    if wait_for_files:
+                        import wandb  # here, not at the top: a csv-only run never loads wandb
+
+                        wandb.teardown()

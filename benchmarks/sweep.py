@@ -1,0 +1,175 @@
+"""A resumable sweep of ``python -m torchrl_domino.train`` runs, and the mean ± std table over seeds.
+
+The reproduction scripts (``reproduce_mb.py``, ``reproduce_ppo.py``) are presets of :class:`Sweep`: which
+recipe family, which budget, which metrics go in the table. Each run lives in
+``<out>/<env>/<method>/seed<seed>``, its log beside it in ``seed<seed>.log``. A run whose ``results.json``
+exists is not run again, and a run with a checkpoint but no results resumes from it, so a stopped
+sweep goes on where it stopped. Seeds are outermost, so a partial sweep still compares every method.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+LABELS = {"domino": "DOMINO", "mino": "MINO", "tmcl": "T-MCL", "cadm": "CaDM", "none": "no context"}
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One column of the table: ``eval/<split>/<name>`` of the last evaluation."""
+
+    split: str
+    name: str
+    header: str
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The runs ``recipe=<algo>_<method> env=<env> budget=<budget> seed=<seed>`` and their table.
+
+    Args:
+        algo: the recipe family, ``mb`` or ``ppo``.
+        budget: the default budget group option.
+        methods, envs, seeds: the default grid.
+        metrics: the table's columns.
+    """
+
+    algo: str
+    budget: str
+    methods: tuple[str, ...]
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...]
+    metrics: tuple[Metric, ...]
+
+    def run_dir(self, out: Path, env: str, method: str, seed: int) -> Path:
+        return out / env / method / f"seed{seed}"
+
+    def command(self, directory: Path, env: str, method: str, seed: int, budget: str, extra: Sequence[str]):
+        train = [sys.executable, "-m", "torchrl_domino.train"]
+        if (directory / "checkpoints" / "last.pt").is_file():
+            return [*train, f"resume={directory}"]
+        return [
+            *train,
+            f"recipe={self.algo}_{method}",
+            f"env={env}",
+            f"budget={budget}",
+            f"seed={seed}",
+            "logger=csv",
+            "progress=false",
+            f"hydra.run.dir={directory}",
+            *extra,
+        ]
+
+    def pending(self, out: Path, envs, methods, seeds) -> list[tuple[str, str, int]]:
+        return [
+            (env, method, seed)
+            for seed in seeds
+            for env in envs
+            for method in methods
+            if not (self.run_dir(out, env, method, seed) / "results.json").is_file()
+        ]
+
+    def run_all(self, out: Path, envs, methods, seeds, budget: str, extra: Sequence[str], jobs: int) -> None:
+        """Runs every pending combination, ``jobs`` at a time.
+
+        With ``jobs > 1`` each run gets one torch thread (``OMP_NUM_THREADS=1``). On 2 cores two PPO runs
+        side by side finish in 1.26× the time of one (they wait on the env workers more than they compute);
+        two model-based runs, bound by the planner's arithmetic, are slower together than one after another.
+        """
+        todo = self.pending(out, envs, methods, seeds)
+        environment = dict(os.environ, OMP_NUM_THREADS="1") if jobs > 1 else None
+        running: list[tuple[subprocess.Popen, str, float]] = []
+        for index, (env, method, seed) in enumerate(todo, 1):
+            while len(running) >= jobs:
+                running = _reap(running)
+            directory = self.run_dir(out, env, method, seed)
+            directory.mkdir(parents=True, exist_ok=True)
+            name = f"{env} {method} seed {seed}"
+            print(f"[{index}/{len(todo)}] {name}", flush=True)
+            log = (directory.parent / f"seed{seed}.log").open("a")
+            command = self.command(directory, env, method, seed, budget, extra)
+            process = subprocess.Popen(command, stdout=log, stderr=log, env=environment)
+            log.close()  # the child holds its own copy
+            running.append((process, name, time.perf_counter()))
+        while running:
+            running = _reap(running)
+
+    def final_metrics(self, results: dict) -> dict[str, float]:
+        scalars = results["history"][-1]["scalars"]
+        values = {metric.header: scalars[f"eval/{metric.split}/{metric.name}"] for metric in self.metrics}
+        values["seconds"] = results["seconds"]
+        return values
+
+    def table(self, out: Path, envs, methods, seeds) -> str:
+        """A markdown table: mean ± std over the finished seeds of each (env, method)."""
+        headers = [metric.header for metric in self.metrics]
+        lines = [
+            f"| env | method | seeds | {' | '.join(headers)} | s/run |",
+            "|---|---|---|" + "---|" * (len(headers) + 1),
+        ]
+        for env in envs:
+            for method in methods:
+                runs = [
+                    self.final_metrics(json.loads(path.read_text()))
+                    for seed in seeds
+                    if (path := self.run_dir(out, env, method, seed) / "results.json").is_file()
+                ]
+                if not runs:
+                    continue
+                cells = [mean_std([run[header] for run in runs]) for header in headers]
+                seconds = statistics.mean(run["seconds"] for run in runs)
+                label = LABELS.get(method, method)
+                lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds:.0f} |")
+        return "\n".join(lines)
+
+    def main(self, description: str, argv: Sequence[str] | None = None) -> None:
+        """The command line of a reproduction script."""
+        parser = argparse.ArgumentParser(description=description)
+        parser.add_argument("--budget", default=self.budget, help="budget group option (paper, cpu, smoke)")
+        parser.add_argument("--out", type=Path, help="default: benchmarks/runs/<algo>_<budget>")
+        parser.add_argument("--envs", nargs="+", default=list(self.envs))
+        parser.add_argument("--methods", nargs="+", default=list(self.methods))
+        parser.add_argument("--seeds", nargs="+", type=int, default=list(self.seeds))
+        parser.add_argument("--jobs", type=int, default=1, help="runs side by side")
+        parser.add_argument("--table-only", action="store_true", help="aggregate what has finished")
+        parser.add_argument("overrides", nargs="*", help="overrides for every run: loss.cross_floor=0.0")
+        args = parser.parse_args(argv)
+        if args.jobs < 1:
+            parser.error(f"--jobs must be at least 1, got {args.jobs}")
+        out = args.out or Path("benchmarks/runs") / f"{self.algo}_{args.budget}"
+        if not args.table_only:
+            self.run_all(out, args.envs, args.methods, args.seeds, args.budget, args.overrides, args.jobs)
+        text = self.table(out, args.envs, args.methods, args.seeds)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table.md").write_text(text + "\n")
+        print(text)
+
+
+def _reap(running: list[tuple[subprocess.Popen, str, float]]) -> list[tuple[subprocess.Popen, str, float]]:
+    """Waits until at least one run ends, reports it, and returns those still running."""
+    while all(process.poll() is None for process, _, _ in running):
+        time.sleep(1.0)
+    still = []
+    for process, name, start in running:
+        if process.returncode is None:
+            still.append((process, name, start))
+        elif process.returncode == 0:
+            print(f"  {name}: done in {time.perf_counter() - start:.0f} s", flush=True)
+        else:
+            print(f"  {name}: failed (exit {process.returncode}); see its seed log", flush=True)
+    return still
+
+
+def mean_std(values: list[float]) -> str:
+    if len(values) == 1:
+        return f"{values[0]:.4g}"
+    return f"{statistics.mean(values):.4g} ± {statistics.stdev(values):.2g}"

@@ -26,6 +26,8 @@ from torchrl_domino import keys
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics
 from torchrl_domino.modules.folded_dynamics import FoldedDynamics
 
+from .._checks import check_positive_ints
+
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 DoneFn = Callable[[Tensor], Tensor]
 
@@ -108,14 +110,9 @@ class CEMPlanner(TensorDictModuleBase):
         action_key: NestedKey = keys.ACTION,
     ) -> None:
         super().__init__()
-        for name, value in (
-            ("horizon", horizon),
-            ("population", population),
-            ("num_elites", num_elites),
-            ("iterations", iterations),
-        ):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} must be a positive int")
+        check_positive_ints(
+            horizon=horizon, population=population, num_elites=num_elites, iterations=iterations
+        )
         if num_elites > population:
             raise ValueError(f"num_elites={num_elites} must be <= population={population}")
         if not 0.0 <= momentum < 1.0:

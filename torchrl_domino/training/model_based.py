@@ -48,6 +48,8 @@ from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
 
+from .._checks import check_positive_ints
+
 
 @dataclass
 class RunCounters:
@@ -69,14 +71,13 @@ def _check_budget(
     future_len: int,
 ) -> None:
     """One-line errors for budgets the loop cannot run, before any env or model work starts."""
-    for name, value in (
-        ("iterations", iterations),
-        ("trajectories_per_iteration", trajectories_per_iteration),
-        ("epochs", epochs),
-        ("future_len", future_len),
-    ):
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f"algo.{name}={value!r} must be a positive int")
+    check_positive_ints(
+        "algo.",
+        iterations=iterations,
+        trajectories_per_iteration=trajectories_per_iteration,
+        epochs=epochs,
+        future_len=future_len,
+    )
     window = env_factory.history_len + future_len
     if env_factory.episode_len < window:
         raise ValueError(

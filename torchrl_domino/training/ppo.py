@@ -41,6 +41,8 @@ from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
 from torchrl_domino.transforms import ContextTransform
 
+from .._checks import check_positive_ints
+
 PPO_LOSSES = ("klpen", "clip")
 
 # The paper's model-free budgets (App. D.2): 0.5M steps on CartPole and Pendulum, 5M on the MuJoCo envs.
@@ -118,15 +120,14 @@ class PPOTrainer:
     ) -> None:
         if loss not in PPO_LOSSES:
             raise ValueError(f"algo.loss={loss!r} is not allowed; choose one of {', '.join(PPO_LOSSES)}")
-        for name, value in (
-            ("total_frames", total_frames),
-            ("rollout_len", rollout_len),
-            ("epochs", epochs),
-            ("minibatches", minibatches),
-            ("eval_every", eval_every),
-        ):
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"algo.{name}={value!r} must be a positive int")
+        check_positive_ints(
+            "algo.",
+            total_frames=total_frames,
+            rollout_len=rollout_len,
+            epochs=epochs,
+            minibatches=minibatches,
+            eval_every=eval_every,
+        )
         self.encoder = encoder
         self.encoder_info = encoder_info or {"source": "none"}
         self.env_factory = env_factory

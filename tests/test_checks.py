@@ -1,0 +1,21 @@
+"""The shared argument check behind the trainers' and the planner's one-line errors."""
+
+import pytest
+
+from torchrl_domino._checks import check_positive_ints
+from torchrl_domino.planners import CEMPlanner
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.0, True, None, "8"])
+def test_anything_but_a_positive_int_is_refused_by_name(bad):
+    with pytest.raises(ValueError, match=r"^algo\.epochs=.* must be a positive int$"):
+        check_positive_ints("algo.", minibatches=4, epochs=bad)
+
+
+def test_positive_ints_pass():
+    check_positive_ints(horizon=1, population=500)
+
+
+def test_the_planner_names_its_bad_argument():
+    with pytest.raises(ValueError, match="^population=0 must be a positive int$"):
+        CEMPlanner(dynamics=None, reward_fn=None, action_low=[-1.0], action_high=[1.0], population=0)

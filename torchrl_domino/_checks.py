@@ -1,0 +1,19 @@
+"""Argument checks shared by constructors, so every part words its one-line errors the same way."""
+
+from __future__ import annotations
+
+
+def check_positive_ints(prefix: str = "", **values: object) -> None:
+    """Raises ``ValueError("<prefix><name>=<value> must be a positive int")`` for the first bad value.
+
+    ``bool`` is refused too: ``True`` is an ``int`` to Python but never a count a user meant.
+
+    Example:
+        >>> check_positive_ints("algo.", epochs=8, minibatches=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: algo.minibatches=0 must be a positive int
+    """
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{prefix}{name}={value!r} must be a positive int")

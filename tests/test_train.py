@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 import torch
 
@@ -120,7 +121,10 @@ def test_every_recipe_composes_with_every_env():
             if algo == "mb":
                 assert cfg.loss.preset == method
                 assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
+                assert cfg.env.episode_len == 200  # App. D.1's trajectories
             else:
+                # full episodes, as Table 1 reports them
+                assert cfg.env.episode_len == gym.spec(cfg.env.env_id).max_episode_steps
                 assert cfg.algo._target_.endswith("PPOTrainer")
                 frames = 500_000 if env in ("pendulum_m_l", "cartpole_swingup_f_l") else 5_000_000
                 assert cfg.algo.total_frames == frames  # App. D.2, through the resolver

@@ -18,6 +18,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_domino.training.envs import registered_episode_len
 from torchrl_domino.training.ppo import paper_ppo_frames
 
 RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
@@ -37,8 +38,10 @@ GROUPS = (
 RUN_KEYS_WITHOUT_DEFAULT_TYPE = ("resume",)
 
 
-# Recipes read the paper's PPO budget per env through this resolver (algo_budget/ppo_paper.yaml).
+# Recipes read the paper's PPO budget (algo_budget/ppo_paper.yaml) and the registered episode length
+# (algo/ppo.yaml) per env through these resolvers.
 OmegaConf.register_new_resolver("domino_paper_ppo_frames", paper_ppo_frames, replace=True)
+OmegaConf.register_new_resolver("domino_registered_episode_len", registered_episode_len, replace=True)
 
 
 class ConfigError(ValueError):

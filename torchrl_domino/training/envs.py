@@ -18,6 +18,7 @@ from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymEnv, ParallelEnv, S
 
 import domino_envs
 from domino_envs import ConfounderSpace
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
 
@@ -71,6 +72,14 @@ def make_evaluation_env(
     )
 
 
+def registered_episode_len(env_id: str) -> int:
+    """The episode length ``env_id`` is registered with: 200 for Pendulum, 500 for CartPole and Hopper,
+    1000 for the other MuJoCo envs. The model-free recipe evaluates and pre-trains on full episodes, as
+    Table 1 reports them, through the resolver ``${domino_registered_episode_len:<env_id>}``."""
+    domino_envs.check_env_id(env_id)
+    return gym.spec(env_id).max_episode_steps
+
+
 @dataclass(frozen=True)
 class DominoEnvFactory:
     """The env of a recipe: which domino env, how long its episodes are, how many copies collect.
@@ -89,10 +98,9 @@ class DominoEnvFactory:
 
     def __post_init__(self) -> None:
         domino_envs.check_env_id(self.env_id)
-        for name in ("episode_len", "history_len", "num_workers"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"env.{name}={value!r} must be a positive int")
+        check_positive_ints(
+            "env.", episode_len=self.episode_len, history_len=self.history_len, num_workers=self.num_workers
+        )
 
     def collection_env(self, split: str = "train") -> EnvBase:
         return make_collection_env(self.env_id, self.episode_len, self.history_len, self.num_workers, split)

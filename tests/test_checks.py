@@ -17,5 +17,5 @@ def test_positive_ints_pass():
 
 
 def test_the_planner_names_its_bad_argument():
-    with pytest.raises(ValueError, match="^population=0 must be a positive int$"):
+    with pytest.raises(ValueError, match=r"^population=0 must be a positive int$"):
         CEMPlanner(dynamics=None, reward_fn=None, action_low=[-1.0], action_high=[1.0], population=0)

@@ -23,6 +23,13 @@ from pathlib import Path
 LABELS = {"domino": "DOMINO", "mino": "MINO", "tmcl": "T-MCL", "cadm": "CaDM", "none": "no context"}
 
 
+def method_label(algo: str, method: str) -> str:
+    """The paper's name of a recipe: ``mb`` + ``tmcl`` is "T-MCL", ``ppo`` + ``none`` is "plain PPO"."""
+    if algo == "ppo":
+        return "plain PPO" if method == "none" else f"PPO+{LABELS.get(method, method)}"
+    return LABELS.get(method, method)
+
+
 @dataclass(frozen=True)
 class Metric:
     """One column of the table: ``eval/<split>/<name>`` of the last evaluation."""
@@ -127,7 +134,7 @@ class Sweep:
                     continue
                 cells = [mean_std([run[header] for run in runs]) for header in headers]
                 seconds = statistics.mean(run["seconds"] for run in runs)
-                label = LABELS.get(method, method)
+                label = method_label(self.algo, method)
                 lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds:.0f} |")
         return "\n".join(lines)
 

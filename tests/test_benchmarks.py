@@ -1,0 +1,74 @@
+"""The sweep's table and the learning-curve plot, on run directories written by hand (no training)."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from plot_curves import load_curves, plot
+from reproduce_ppo import MODEL_FREE
+
+
+def write_run(out: Path, env: str, method: str, seed: int, returns: list[tuple[float, float]]) -> None:
+    history = [
+        {
+            "frames": 100 * (i + 1),
+            "scalars": {"collect/frames": 100.0 * (i + 1), "eval/train/return": tr, "eval/test/return": te},
+        }
+        for i, (tr, te) in enumerate(returns)
+    ]
+    directory = MODEL_FREE.run_dir(out, env, method, seed)
+    directory.mkdir(parents=True)
+    (directory / "results.json").write_text(json.dumps({"algo": "ppo", "seconds": 60.0, "history": history}))
+
+
+def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
+    write_run(tmp_path, "pendulum_m_l", "domino", 0, [(-900.0, -1000.0), (-400.0, -500.0)])
+    write_run(tmp_path, "pendulum_m_l", "domino", 1, [(-900.0, -1000.0), (-600.0, -700.0)])
+    write_run(tmp_path, "pendulum_m_l", "none", 0, [(-800.0, -900.0)])
+    table = MODEL_FREE.table(tmp_path, ["pendulum_m_l"], ["domino", "mino", "none"], [0, 1])
+    lines = table.splitlines()
+    assert lines[2] == "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 1.4e+02 | -600 ± 1.4e+02 | 60 |"
+    assert lines[3] == "| pendulum_m_l | plain PPO | 1 | -800 | -900 | 60 |"
+    assert len(lines) == 4  # no MINO run: no row
+
+
+def test_pending_runs_skip_finished_ones_seeds_outermost(tmp_path):
+    write_run(tmp_path, "pendulum_m_l", "domino", 0, [(0.0, 0.0)])
+    envs = ["pendulum_m_l", "cartpole_swingup_f_l"]
+    pending = MODEL_FREE.pending(tmp_path, envs, ["domino", "none"], [0, 1])
+    assert pending[:3] == [
+        ("pendulum_m_l", "none", 0),
+        ("cartpole_swingup_f_l", "domino", 0),
+        ("cartpole_swingup_f_l", "none", 0),
+    ]
+    assert len(pending) == 7
+
+
+def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
+    directory = MODEL_FREE.run_dir(tmp_path, "pendulum_m_l", "domino", 0)
+    assert "recipe=ppo_domino" in MODEL_FREE.command(directory, "pendulum_m_l", "domino", 0, "paper", [])
+    (directory / "checkpoints").mkdir(parents=True)
+    (directory / "checkpoints" / "last.pt").write_bytes(b"")
+    command = MODEL_FREE.command(directory, "pendulum_m_l", "domino", 0, "paper", [])
+    assert command[-1] == f"resume={directory}"
+
+
+def test_the_curves_are_drawn_per_env_and_split(tmp_path):
+    pytest.importorskip("matplotlib")
+    write_run(tmp_path, "pendulum_m_l", "domino", 0, [(-900.0, -1000.0), (-400.0, -500.0)])
+    write_run(tmp_path, "pendulum_m_l", "domino", 1, [(-800.0, -900.0), (-500.0, -600.0)])
+    curves = load_curves(tmp_path)
+    (runs,) = curves["pendulum_m_l"].values()
+    assert list(curves["pendulum_m_l"]) == ["PPO+DOMINO"] and len(runs) == 2
+    figure = tmp_path / "curves.png"
+    plot(curves, figure, "test")
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_no_finished_run_is_a_one_line_error(tmp_path):
+    with pytest.raises(SystemExit, match="no finished run"):
+        load_curves(tmp_path)

@@ -3,6 +3,7 @@
 from torchrl_domino.objectives import functional
 from torchrl_domino.objectives.domino import DominoLoss
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
+from torchrl_domino.objectives.kl_penalty_ppo import IterationKLPENPPOLoss
 from torchrl_domino.objectives.prediction import PredictionLoss
 from torchrl_domino.objectives.presets import (
     PRESETS,
@@ -18,6 +19,7 @@ __all__ = [
     "ContextPreset",
     "DecomposedInfoNCELoss",
     "DominoLoss",
+    "IterationKLPENPPOLoss",
     "PredictionLoss",
     "build_context_model",
     "functional",

@@ -2,7 +2,8 @@
 
 Built on TorchRL's own parts: a ``Collector`` over a ``ParallelEnv`` (with ``ContextTransform`` on top
 when there is an encoder), ``ProbabilisticActor`` (TanhNormal) and ``ValueOperator`` over
-(observation, context), ``GAE`` and ``KLPENPPOLoss`` (the paper's KL penalty) or ``ClipPPOLoss``.
+(observation, context), ``GAE`` and ``IterationKLPENPPOLoss`` (the paper's KL penalty, adapted once per
+iteration as in Algorithm 2) or ``ClipPPOLoss``.
 
 Every update: collect ``rollout_len`` steps per env, compute advantages, then ``epochs`` passes of
 ``minibatches`` minibatches of Adam. Every ``eval_every`` frames: evaluate the deterministic policy on the
@@ -22,11 +23,12 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ClipPPOLoss, KLPENPPOLoss
+from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from torchrl_domino.modules import ContextEncoder, make_actor, make_critic
+from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.checkpoint import (
     load_checkpoint,
     restore_rng_states,
@@ -152,7 +154,7 @@ class PPOTrainer:
         action_spec = self._env_built().action_spec_unbatched
         self.actor = make_actor(self.info.obs_dim, context_size, action_spec, hidden_sizes)
         self.critic = make_critic(self.info.obs_dim, context_size, hidden_sizes)
-        loss_class = KLPENPPOLoss if loss == "klpen" else ClipPPOLoss
+        loss_class = IterationKLPENPPOLoss if loss == "klpen" else ClipPPOLoss
         self.loss_module = loss_class(self.actor, self.critic, entropy_coeff=entropy_coeff)
         self.advantage = GAE(gamma=gamma, lmbda=lmbda, value_network=self.critic, average_gae=True)
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr)
@@ -277,6 +279,12 @@ class PPOTrainer:
                         sums[key] = sums.get(key, 0.0) + float(value.detach().mean())
         steps = self.epochs * self.minibatches
         scalars = {f"train/{key}": total / steps for key, total in sums.items()}
+        if isinstance(self.loss_module, IterationKLPENPPOLoss):
+            # Algorithm 2: λ follows KL[π_old | π_θ] of the whole iteration, measured after its updates
+            with torch.no_grad():
+                kl = float(self.loss_module(flat)["kl"].mean())
+            scalars["train/kl_iteration"] = kl
+            scalars["train/kl_coeff"] = self.loss_module.adapt_beta(kl)
         done = batch["next", "done"]
         if bool(done.any()):
             scalars["collect/episode_return"] = float(batch["next", "episode_reward"][done].mean())

@@ -4,6 +4,7 @@ frozen encoder, and kill-and-resume."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 from pathlib import Path
 
@@ -91,6 +92,15 @@ def test_the_encoder_stays_frozen_during_ppo(tmp_path):
     after = trainer.encoder.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
     assert not any(p.requires_grad for p in trainer.encoder.parameters())
+
+
+def test_the_kl_coefficient_adapts_once_per_iteration(tmp_path):
+    cfg = compose_config(["recipe=ppo_none", *SMOKE])
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.train()
+    # λ starts at 1 and is doubled or halved at most once per update (Algorithm 2), never per minibatch
+    exponent = math.log2(float(trainer.loss_module.beta))
+    assert exponent == round(exponent) and abs(exponent) <= trainer.counters.updates == 4
 
 
 @pytest.mark.parametrize("env", group_options("env"))

@@ -4,7 +4,8 @@ Runs ``python -m torchrl_domino.train recipe=ppo_<method> env=<env> budget=paper
 combination, each in ``benchmarks/runs/ppo_paper/<env>/<method>/seed<seed>``, and resumes a stopped
 sweep (see ``sweep.py``). The ``ppo_domino`` and ``ppo_mino`` recipes pre-train their encoder on random
 episodes first. Then it prints the mean ± std (over seeds) of the last evaluation's train and test
-return, with the wall-clock time per run, as a markdown table (also written to ``<out>/table.md``).
+return, and of their mean over the last 5 evaluations (the last 50k steps at the paper budget), with the
+wall-clock time per run, as a markdown table (also written to ``<out>/table.md``).
 
     python benchmarks/reproduce_ppo.py --jobs 2             # the full sweep (about 25 min a run)
     python benchmarks/reproduce_ppo.py --methods domino tmcl --seeds 0
@@ -25,6 +26,8 @@ MODEL_FREE = Sweep(
     metrics=(
         Metric("train", "return", "train return"),
         Metric("test", "return", "test return"),
+        Metric("train", "return", "train, last 5 evals", last=5),
+        Metric("test", "return", "test, last 5 evals", last=5),
     ),
 )
 

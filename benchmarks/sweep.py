@@ -32,11 +32,16 @@ def method_label(algo: str, method: str) -> str:
 
 @dataclass(frozen=True)
 class Metric:
-    """One column of the table: ``eval/<split>/<name>`` of the last evaluation."""
+    """One column of the table: ``eval/<split>/<name>``, averaged over a run's last ``last`` evaluations.
+
+    ``last > 1`` smooths a single evaluation episode per setting: PPO's returns move by ±100 between
+    evaluations 10k steps apart.
+    """
 
     split: str
     name: str
     header: str
+    last: int = 1
 
 
 @dataclass(frozen=True)
@@ -111,8 +116,11 @@ class Sweep:
             running = _reap(running)
 
     def final_metrics(self, results: dict) -> dict[str, float]:
-        scalars = results["history"][-1]["scalars"]
-        values = {metric.header: scalars[f"eval/{metric.split}/{metric.name}"] for metric in self.metrics}
+        values = {}
+        for metric in self.metrics:
+            evaluations = results["history"][-metric.last :]
+            key = f"eval/{metric.split}/{metric.name}"
+            values[metric.header] = statistics.mean(entry["scalars"][key] for entry in evaluations)
         values["seconds"] = results["seconds"]
         return values
 

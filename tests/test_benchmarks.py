@@ -31,8 +31,8 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
     write_run(tmp_path, "pendulum_m_l", "none", 0, [(-800.0, -900.0)])
     table = MODEL_FREE.table(tmp_path, ["pendulum_m_l"], ["domino", "mino", "none"], [0, 1])
     lines = table.splitlines()
-    # last evaluation, train and test: seeds (-400, -600), (-500, -700); the mean of the last 5 (here both
-    # evaluations): (-650, -750), (-750, -850)
+    # over seeds 0 and 1, the last evaluation: train (-400, -600), test (-500, -700); the mean of the
+    # last 5 (here both) evaluations: train (-650, -750), test (-750, -850)
     assert lines[2] == (
         "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 1.4e+02 | -600 ± 1.4e+02 | -700 ± 71 | -800 ± 71 | 60 |"
     )

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from torchrl_domino.training import checkpoint_path
+
 LABELS = {"domino": "DOMINO", "mino": "MINO", "tmcl": "T-MCL", "cadm": "CaDM", "none": "no context"}
 
 
@@ -67,7 +69,7 @@ class Sweep:
 
     def command(self, directory: Path, env: str, method: str, seed: int, budget: str, extra: Sequence[str]):
         train = [sys.executable, "-m", "torchrl_domino.train"]
-        if (directory / "checkpoints" / "last.pt").is_file():
+        if checkpoint_path(directory).is_file():
             return [*train, f"resume={directory}"]
         return [
             *train,

@@ -23,10 +23,9 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics
 from torchrl_domino.modules.folded_dynamics import FoldedDynamics
-
-from .._checks import check_positive_ints
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 DoneFn = Callable[[Tensor], Tensor]

@@ -30,6 +30,7 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.planners import CEMPlanner
@@ -47,8 +48,6 @@ from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
 from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
-
-from .._checks import check_positive_ints
 
 
 @dataclass

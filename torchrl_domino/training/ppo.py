@@ -27,6 +27,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules import ContextEncoder, make_actor, make_critic
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.checkpoint import (
@@ -42,8 +43,6 @@ from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
 from torchrl_domino.transforms import ContextTransform
-
-from .._checks import check_positive_ints
 
 PPO_LOSSES = ("klpen", "clip")
 

@@ -17,6 +17,7 @@ import torch
 from torchrl_domino.train import build_trainer, main
 from torchrl_domino.training import NonFiniteLossError, RunLogger, checkpoint_path
 from torchrl_domino.training.config_checks import compose_config, group_options
+from torchrl_domino.training.logged_history import log_pending
 
 SMOKE = ["budget=smoke", "logger=csv", "progress=false"]
 
@@ -148,6 +149,27 @@ def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):
     with pytest.raises(NonFiniteLossError, match="loss_prediction became nan in iteration 1"):
         trainer.train()
     assert checkpoint_path(tmp_path).read_bytes() == saved
+
+
+def test_a_kill_while_logging_leaves_each_step_in_the_csv_once(tmp_path):
+    """The window CI hit: killed after the checkpoint, with part of an entry's rows in the CSV and no
+    marker for it. The resumed run logs the entry again; the torn rows must not stay beside it."""
+    history = [
+        {"scalars": {"eval/test/return": -150.0 + i, "eval/train/return": -140.0 + i}} for i in range(3)
+    ]
+    logger = RunLogger(tmp_path, wandb=False, csv=True)
+    log_pending(tmp_path, logger, history[:2])
+    logger.log({"eval/test/return": -148.0}, step=2)  # the kill: one key of entry 2 written
+    scalars = tmp_path / "csv" / "scalars"
+    with open(scalars / "eval" / "train" / "return.csv", "a") as torn:
+        torn.write("2,-13")  # and a line cut short
+    resumed = RunLogger(tmp_path, wandb=False, csv=True)
+    log_pending(tmp_path, resumed, history)
+    for key in ("eval/test/return", "eval/train/return"):
+        assert csv_steps(tmp_path, key) == [0, 1, 2], key
+    assert (scalars / "eval" / "train" / "return.csv").read_text().splitlines()[-1] == "2,-138.0"
+    log_pending(tmp_path, resumed, history)  # nothing pending: nothing rewritten or repeated
+    assert csv_steps(tmp_path, "eval/test/return") == [0, 1, 2]
 
 
 def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_path):

@@ -27,6 +27,18 @@ def _preserved_environment() -> Iterator[None]:
         os.environ.update(saved)
 
 
+def _keep_rows_before(path: Path, step: int) -> None:
+    """Rewrites a ``step,value`` CSV file with only its complete rows whose step is below ``step``."""
+    kept = []
+    for line in path.read_text().splitlines(keepends=True):
+        row = line.rstrip("\n").split(",")
+        if line.endswith("\n") and len(row) == 2 and row[0].lstrip("-").isdigit() and int(row[0]) < step:
+            kept.append(line)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(kept))
+    tmp.replace(path)
+
+
 class RunLogger:
     """Logs the same scalars to wandb (offline by default) and/or CSV under ``run_dir``.
 
@@ -88,6 +100,22 @@ class RunLogger:
         for logger in self.loggers:
             for name, value in metrics.items():
                 logger.log_scalar(name, float(value), step=step)
+
+    def discard_csv_from(self, step: int) -> None:
+        """Drops the CSV rows at ``step`` or later, and any torn last line, from every scalar file.
+
+        A run killed while logging leaves part of an iteration's rows behind; the resumed run logs the
+        whole iteration again, so without this the CSV would hold those steps twice. Rows already in a
+        wandb offline file cannot be taken back; there the re-logged step repeats the same values.
+        """
+        for logger in self.loggers:
+            if isinstance(logger, CSVLogger):
+                experiment = logger.experiment
+                for handle in experiment.files.values():  # reopened on the next write, after the rewrite
+                    handle.close()
+                experiment.files.clear()
+                for path in (Path(experiment.log_dir) / "scalars").rglob("*.csv"):
+                    _keep_rows_before(path, step)
 
     def close(self, wait_for_files: bool = False) -> None:
         """Finishes the wandb run.

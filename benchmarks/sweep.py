@@ -187,6 +187,11 @@ def _reap(running: list[tuple[subprocess.Popen, str, float]]) -> list[tuple[subp
 
 
 def mean_std(values: list[float]) -> str:
+    """``mean ± std`` over seeds; returns (|mean| ≥ 100) in whole numbers, small errors to 4 digits."""
+    mean = statistics.mean(values)
+    whole = abs(mean) >= 100
+    text = f"{mean:.0f}" if whole else f"{mean:.4g}"
     if len(values) == 1:
-        return f"{values[0]:.4g}"
-    return f"{statistics.mean(values):.4g} ± {statistics.stdev(values):.2g}"
+        return text
+    std = statistics.stdev(values)
+    return f"{text} ± {std:.0f}" if whole else f"{text} ± {std:.2g}"

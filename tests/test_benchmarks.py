@@ -10,6 +10,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from plot_curves import load_curves, plot
 from reproduce_ppo import MODEL_FREE
+from sweep import mean_std
 
 
 def write_run(out: Path, env: str, method: str, seed: int, returns: list[tuple[float, float]]) -> None:
@@ -34,7 +35,7 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
     # over seeds 0 and 1, the last evaluation: train (-400, -600), test (-500, -700); the mean of the
     # last 5 (here both) evaluations: train (-650, -750), test (-750, -850)
     assert lines[2] == (
-        "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 1.4e+02 | -600 ± 1.4e+02 | -700 ± 71 | -800 ± 71 | 60 |"
+        "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 141 | -600 ± 141 | -700 ± 71 | -800 ± 71 | 60 |"
     )
     assert lines[3] == "| pendulum_m_l | plain PPO | 1 | -800 | -900 | -800 | -900 | 60 |"
     assert len(lines) == 4  # no MINO run: no row
@@ -76,3 +77,9 @@ def test_the_curves_are_drawn_per_env_and_split(tmp_path):
 def test_no_finished_run_is_a_one_line_error(tmp_path):
     with pytest.raises(SystemExit, match="no finished run"):
         load_curves(tmp_path)
+
+
+def test_returns_are_whole_numbers_and_small_errors_keep_their_digits():
+    assert mean_std([-618.8]) == "-619"
+    assert mean_std([-400.0, -800.0]) == "-600 ± 283"
+    assert mean_std([0.0123, 0.0125]) == "0.0124 ± 0.00014"

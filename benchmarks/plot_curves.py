@@ -41,6 +41,13 @@ def load_curves(out: Path) -> dict[str, dict[str, list[tuple[np.ndarray, dict[st
     return curves
 
 
+def method_colours(curves) -> dict[str, str]:
+    """One matplotlib colour per method label, the same in every panel: an env that lacks a method
+    (not run yet) must not shift the colours of the others."""
+    methods = sorted({method for by_method in curves.values() for method in by_method})
+    return {method: f"C{index % 10}" for index, method in enumerate(methods)}
+
+
 def plot(curves, figure_path: Path, title: str) -> None:
     import matplotlib
 
@@ -48,6 +55,7 @@ def plot(curves, figure_path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     envs = sorted(curves)
+    colours = method_colours(curves)
     size = (5 * len(SPLITS), 3.4 * len(envs))
     figure, axes = plt.subplots(len(envs), len(SPLITS), figsize=size, squeeze=False)
     for row, env in enumerate(envs):
@@ -59,9 +67,10 @@ def plot(curves, figure_path: Path, title: str) -> None:
                 frames = runs[0][0][:length]
                 values = np.stack([returns[split][:length] for _, returns in runs])
                 label = f"{method} ({len(runs)} seed{'s' * (len(runs) > 1)})"
-                (line,) = axis.plot(frames, values.mean(0), label=label)
+                colour = colours[method]
+                axis.plot(frames, values.mean(0), label=label, color=colour)
                 if len(runs) > 1:
-                    axis.fill_between(frames, values.min(0), values.max(0), color=line.get_color(), alpha=0.2)
+                    axis.fill_between(frames, values.min(0), values.max(0), color=colour, alpha=0.2)
             axis.set_title(f"{env}: {split} settings")
             axis.set_xlabel("environment steps")
             axis.set_ylabel("return")

@@ -8,7 +8,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from plot_curves import load_curves, plot
+from plot_curves import load_curves, method_colours, plot
 from reproduce_ppo import MODEL_FREE
 from sweep import mean_std
 
@@ -72,6 +72,11 @@ def test_the_curves_are_drawn_per_env_and_split(tmp_path):
     figure = tmp_path / "curves.png"
     plot(curves, figure, "test")
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_method_has_one_colour_in_every_panel():
+    curves = {"cartpole": {"PPO+DOMINO": [], "plain PPO": []}, "pendulum": {"PPO+MINO": [], "plain PPO": []}}
+    assert method_colours(curves) == {"PPO+DOMINO": "C0", "PPO+MINO": "C1", "plain PPO": "C2"}
 
 
 def test_no_finished_run_is_a_one_line_error(tmp_path):

@@ -70,6 +70,7 @@ class RunLogger:
         self.run_dir = Path(run_dir)
         self.loggers: list[Logger] = []
         self.wandb_run_id: str | None = None
+        self._has_logged = False  # rows this process wrote are never torn: only a fresh logger cleans up
         if csv:
             self.loggers.append(CSVLogger(exp_name="csv", log_dir=str(self.run_dir)))
         if wandb:
@@ -97,6 +98,7 @@ class RunLogger:
 
     def log(self, metrics: Mapping[str, float], step: int) -> None:
         """Logs every scalar of ``metrics`` at ``step`` to every backend."""
+        self._has_logged = True
         for logger in self.loggers:
             for name, value in metrics.items():
                 logger.log_scalar(name, float(value), step=step)
@@ -108,6 +110,8 @@ class RunLogger:
         whole iteration again, so without this the CSV would hold those steps twice. Rows already in a
         wandb offline file cannot be taken back; there the re-logged step repeats the same values.
         """
+        if self._has_logged:  # every iteration after the first: nothing of an earlier process to drop
+            return
         for logger in self.loggers:
             if isinstance(logger, CSVLogger):
                 experiment = logger.experiment

@@ -5,13 +5,14 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from torchrl.envs import GymEnv, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.transforms import ConfounderSampler, switch_split
+from torchrl_domino.transforms import ConfounderSampler, draw_schedule, schedule_settings, switch_split
 
 PENDULUM = "domino_envs/Pendulum-m-l-v0"
 N_TRAIN = 11 * 11  # Pendulum: 11 masses x 11 lengths
@@ -25,6 +26,10 @@ def make_env(env_id: str = PENDULUM, **sampler_kwargs) -> TransformedEnv:
 def make_pendulum() -> TransformedEnv:
     """Module-level factory: ParallelEnv workers must be able to pickle it."""
     return make_env()
+
+
+def make_sharded_pendulum(settings_shard: tuple[int, int]) -> TransformedEnv:
+    return make_env(settings_shard=settings_shard)
 
 
 def reset_ids(env, resets: int) -> list[int]:
@@ -163,3 +168,46 @@ def test_clear_errors():
         TransformedEnv(GymEnv("Pendulum-v1"), ConfounderSampler())
     with pytest.raises(ValueError, match=r"no ConfounderSampler"):
         switch_split(GymEnv(PENDULUM), "test")
+
+
+def test_draw_schedule_takes_settings_without_replacement():
+    space = make_env().transform.confounder_space
+    rng = np.random.default_rng(0)
+    ids = [space.setting_id(s) for s in draw_schedule(space, "train", N_TRAIN, generator=rng)]
+    assert sorted(ids) == list(range(N_TRAIN))  # every train setting once before any repeats
+    longer = draw_schedule(space, "test", N_TEST + 3, generator=rng)
+    assert len({space.setting_id(s) for s in longer}) == N_TEST
+    paired = [space.setting_id(s) for s in draw_schedule(space, "train", 6, 2, generator=rng)]
+    assert paired[0::2] == paired[1::2] and len(set(paired)) == 3  # two episodes per setting, in a row
+    again = draw_schedule(space, "train", 6, 2, generator=np.random.default_rng(5))
+    assert again == draw_schedule(space, "train", 6, 2, generator=np.random.default_rng(5))
+    with pytest.raises(ValueError, match="episodes_per_setting=0 must be >= 1"):
+        draw_schedule(space, "train", 4, 0)
+
+
+def test_a_schedule_gives_each_parallel_worker_its_own_settings():
+    """The smoke-budget crash: two workers drawing the same setting left InfoNCE without negatives."""
+    env = ParallelEnv(
+        2, make_sharded_pendulum, create_env_kwargs=[{"settings_shard": (i, 2)} for i in range(2)]
+    )
+    try:
+        space = make_env().transform.confounder_space
+        schedule = draw_schedule(space, "train", 4, generator=np.random.default_rng(0))
+        expected = torch.tensor([space.setting_id(s) for s in schedule]).reshape(2, 2)  # [episode, worker]
+        for seed in (0, 8):  # whatever the env seed
+            env.set_seed(seed)
+            schedule_settings(env, schedule)
+            ids = torch.stack([env.reset()["setting_id"] for _ in range(4)])
+            assert torch.equal(ids[:2], expected) and torch.equal(ids[2:], expected)  # cycled
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match=r"settings_shard=\(2, 2\) must be \(index, count\)"):
+        ConfounderSampler(settings_shard=(2, 2))
+
+
+def test_public_accessors_reach_the_env_functions():
+    env = make_env()
+    sampler = env.transform
+    gym_env = env.base_env._env.unwrapped
+    assert sampler.reward_fn == gym_env.reward_fn and sampler.done_fn == gym_env.done_fn
+    assert sampler.confounder_space is gym_env.confounder_space

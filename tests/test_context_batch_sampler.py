@@ -332,20 +332,52 @@ def test_empty_buffer_and_single_setting_raise():
     assert_raises_before_any_draw(make_sampler(one_setting), ValueError, match)
 
 
-def test_short_trajectory_raises_naming_it_or_is_dropped():
+def test_a_non_contrastive_sampler_needs_one_setting_and_draws_only_the_anchor():
+    """Presets without InfoNCE (T-MCL, CaDM, none) read history and window only: one setting is enough."""
+    one_setting = make_buffer({1: (20, 4), 2: (20, 4)})
+    batch = make_sampler(one_setting, contrastive=False).sample()
+    assert set(batch.keys()) == {
+        keys.HISTORY,
+        keys.HISTORY_MASK,
+        keys.WINDOW,
+        keys.SETTING_ID,
+        "collector",
+        keys.CONFOUNDERS,
+        "index",
+    }
+    assert not any(key in batch for key in HIST_KEYS)
+    traj, _, end = decode(batch[keys.HISTORY], batch[keys.HISTORY_MASK])
+    assert torch.equal(end, batch[keys.WINDOW, keys.OBSERVATION][:, 0, 1].long())  # window follows it
+    assert torch.equal(traj, batch[keys.WINDOW, keys.OBSERVATION][:, 0, 0].long())
+    # The anchors are the contrastive sampler's anchors: the same seed draws the same ones.
+    full = make_sampler(make_buffer(), contrastive=True).sample()
+    anchor_only = make_sampler(make_buffer(), contrastive=False).sample()
+    for key in (keys.HISTORY, keys.HISTORY_MASK, "index"):
+        assert torch.equal(full[key], anchor_only[key]), key
+    assert (full[keys.WINDOW] == anchor_only[keys.WINDOW]).all()
+
+
+def test_short_trajectory_raises_naming_it_or_is_skipped_as_an_anchor():
     trajs = {**TRAJS, 16: (H + F - 1, 1)}
     match = rf"trajectory \('collector', 'traj_ids'\)=16 has {H + F - 1} stored steps, .* = {H + F}"
     assert_raises_before_any_draw(make_sampler(make_buffer(trajs)), ValueError, match)
 
     batch = make_sampler(make_buffer(trajs), batch_size=500, drop_short_trajectories=True).sample()
+    assert 16 not in batch[keys.TRAJ_IDS].tolist()  # never an anchor...
     seen = torch.cat([batch[keys.TRAJ_IDS]] + [batch[tag(key)].reshape(-1) for key in HIST_KEYS])
-    assert set(seen.tolist()) == set(TRAJS)  # 16 never used, everything else is
+    assert set(seen.tolist()) == {*TRAJS, 16}  # ...but a positive, negative or other episode
+    for key in HIST_KEYS:  # its segments are its own steps, masked in front (checked by decode)
+        hist, mask = batch[key, keys.HISTORY], batch[key, keys.HISTORY_MASK]
+        traj, first, end = decode(hist, mask)
+        from16 = traj == 16
+        assert (first[from16] >= 0).all() and (end[from16] <= H + F - 1).all()
 
     all_short = make_sampler(make_buffer({1: (5, 0), 2: (6, 1)}), drop_short_trajectories=True)
     assert_raises_before_any_draw(all_short, ValueError, r"all 2 trajectories are shorter .* = 7")
-    # dropping can leave a single setting
-    one_left = make_sampler(make_buffer({1: (20, 0), 2: (5, 1)}), drop_short_trajectories=True)
-    assert_raises_before_any_draw(one_left, ValueError, "at least two distinct settings")
+    # a setting whose only episode fell over early still gives the negatives of the other's anchors
+    one_long = make_sampler(make_buffer({1: (20, 0), 2: (3, 1)}), drop_short_trajectories=True).sample()
+    assert set(one_long[keys.NEGATIVES, keys.TRAJ_IDS].unique().tolist()) == {2}
+    assert (one_long[keys.NEGATIVES, keys.HISTORY_MASK].sum(-1) <= 3).all()
 
 
 def test_missing_key_lists_the_stored_keys():

@@ -41,7 +41,9 @@ def test_a_smoke_ppo_run_with_each_encoder_source(overrides, label, model_based_
         overrides = ["recipe=ppo_mino", f"encoder={model_based_run}"]
     run_dir = tmp_path / "run"
     done = run_train(*overrides, *SMOKE, f"hydra.run.dir={run_dir}")
-    assert done.stdout.startswith(f"{label} on domino_envs/Pendulum-m-l-v0, budget smoke")
+    first, header = done.stdout.splitlines()[:2]
+    assert first == f"run directory: {run_dir}"
+    assert header.startswith(f"{label} on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 4 updates")
     assert "split  setting  mass  length  return" in done.stdout and "MSE" not in done.stdout
     summary = json.loads((run_dir / "results.json").read_text())
     assert (summary["frames"], summary["updates"]) == (160, 4)  # 4 updates of 2 envs x 20 steps
@@ -49,8 +51,9 @@ def test_a_smoke_ppo_run_with_each_encoder_source(overrides, label, model_based_
 
 
 def test_an_encoder_from_another_env_is_refused(model_based_run, tmp_path):
+    overrides = ["recipe=ppo_domino", f"encoder={model_based_run}", "env=cartpole_swingup_f_l", *SMOKE]
     done = subprocess.run(
-        train_command("recipe=ppo_domino", f"encoder={model_based_run}", "env=cartpole_swingup_f_l", *SMOKE),
+        train_command(*overrides, f"hydra.run.dir={tmp_path / 'run'}"),
         capture_output=True,
         text=True,
         timeout=600,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -62,6 +63,13 @@ def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
 
 def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     run_dir, done = smoke_run
+    lines = done.stdout.splitlines()
+    assert lines[0] == f"run directory: {run_dir}"  # where the run goes, first and last
+    assert lines[-1] == f"run directory: {run_dir} (table.txt, results.json, train.log, checkpoints/)"
+    assert lines[1].startswith("domino on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 3 iterations, ")
+    assert lines[1].endswith(" s") and ", 120 frames, " in lines[1]  # the header quickstart shows
+    log = (run_dir / "train.log").read_text()
+    assert f"run directory: {run_dir}" in log and lines[1] in log and "test     mean" in log
     assert "split  setting  mass  length  return  1-step MSE  k-step MSE" in done.stdout
     assert " test     mean " in done.stdout and "train     mean " in done.stdout
     summary = json.loads((run_dir / "results.json").read_text())
@@ -112,6 +120,66 @@ def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, t
     assert message.startswith("error: ") and "\n" not in message
     assert expected in message
     assert not checkpoint_path(run_dir).exists()
+
+
+ENVS = ["pendulum_m_l", "cartpole_swingup_f_l", "halfcheetah_m_d", "ant_m_d", "slim_humanoid_m_d",
+        "hopper_m_d", "crippled_ant_m_d", "crippled_halfcheetah_m_d"]  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("env", ENVS)
+def test_the_smoke_budget_runs_on_every_env(env, seed, tmp_path):
+    """Seed 0 used to draw one setting in both workers on four MuJoCo envs: no negatives, a crash."""
+    cfg = compose_config(["budget=smoke", "logger=none", "progress=false", f"env={env}", f"seed={seed}"])
+    torch.manual_seed(seed)  # as the entry point does
+    trainer = build_trainer(cfg, tmp_path)
+    results = trainer.train()
+    assert trainer.counters.iteration == 3 and trainer.counters.frames == 120
+    assert [r.split for r in results] == ["train", "test", "test"]
+    stored = trainer.buffer[: len(trainer.buffer)]
+    per_iteration = stored["setting_id"].reshape(3, -1)  # iterations' settings, workers' episodes
+    assert all(len(ids.unique()) == 2 for ids in per_iteration)  # two settings in every iteration
+
+
+def test_a_preset_without_infonce_needs_no_negatives_and_one_with_it_is_refused(tmp_path, monkeypatch):
+    one_trajectory = ["budget=smoke", "logger=none", "progress=false", "env.num_workers=1"]
+    one_trajectory.append("algo.trajectories_per_iteration=1")  # a single setting per iteration
+    cfg = compose_config(["loss=tmcl", *one_trajectory, "algo.iterations=1"])
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.train()
+    assert trainer.counters.gradient_steps > 0 and not trainer.sampler.contrastive
+    monkeypatch.setattr(sys, "argv", ["domino-train"])
+    with pytest.raises(SystemExit) as error:
+        main(["loss=domino", *one_trajectory, f"hydra.run.dir={tmp_path / 'refused'}"])
+    assert str(error.value.code) == (
+        "error: algo.trajectories_per_iteration=1 must be >= 2 x episodes_per_setting = 2: InfoNCE needs "
+        "trajectories of at least two settings (presets without InfoNCE need only 1)"
+    )
+    assert not (tmp_path / "refused" / "checkpoints").exists()
+
+
+def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(smoke_run, tmp_path):
+    run_dir, _ = smoke_run
+    before = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()}
+    done = subprocess.run(
+        train_command(*SMOKE, f"hydra.run.dir={run_dir}"), capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode != 0
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"error: hydra.run.dir={run_dir} already holds a run (.hydra, train.log, checkpoints, results.json, "
+        f"table.txt, csv); continue it with resume={run_dir}, pick another directory, or pass "
+        "overwrite=true to replace it"
+    )
+    assert {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()} == before  # untouched
+
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    (copy / "notes.txt").write_text("mine")
+    (copy / "csv" / "scalars" / "stale.csv").write_text("0,1\n")
+    run_train(*SMOKE, "algo.iterations=1", "overwrite=true", f"hydra.run.dir={copy}")
+    assert json.loads((copy / "results.json").read_text())["iteration"] == 1  # a new run, from scratch
+    assert not (copy / "csv" / "scalars" / "stale.csv").exists()  # the earlier run's files are gone
+    assert (copy / "notes.txt").read_text() == "mine"  # and nothing else was touched
 
 
 def test_every_recipe_composes_with_every_env():
@@ -170,6 +238,11 @@ def test_a_kill_while_logging_leaves_each_step_in_the_csv_once(tmp_path):
     assert (scalars / "eval" / "train" / "return.csv").read_text().splitlines()[-1] == "2,-138.0"
     log_pending(tmp_path, resumed, history)  # nothing pending: nothing rewritten or repeated
     assert csv_steps(tmp_path, "eval/test/return") == [0, 1, 2]
+    # the marker is replaced, never truncated in place: a kill mid-write leaves the old count readable
+    marker = tmp_path / "checkpoints" / "logged_entries"
+    inode = marker.stat().st_ino
+    log_pending(tmp_path, resumed, history)
+    assert marker.read_text() == "3" and marker.stat().st_ino != inode
 
 
 def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_path):
@@ -201,4 +274,5 @@ def test_hydra_flags_pass_through(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "trajectories_per_iteration: 2" in done.stdout  # the composed config, printed
+    assert "budget: smoke" in done.stdout and "budget: {}" not in done.stdout
     assert not (tmp_path / "run").exists()  # and nothing run

@@ -42,7 +42,7 @@ def run_episode(env_id: str, split: str, max_steps: int, seed: int) -> EpisodeSu
     """One episode with uniformly random actions (from the env's action spec)."""
     env = make_env(env_id, split, max_steps, seed)
     rollout = env.rollout(max_steps, break_when_any_done=True)
-    space = env.base_env._env.unwrapped.confounder_space
+    space = env.transform[0].confounder_space
     values = rollout["confounders"][0].tolist()
     summary = EpisodeSummary(
         env_id=env_id,

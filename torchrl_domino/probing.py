@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler
-from torchrl_domino.modules import ContextEncoder
+from torchrl_domino.modules import ContextEncoder, fit_encoder_normalizer
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.transforms import ConfounderSampler, rebuild_history
 
@@ -62,8 +62,7 @@ def fit_normalizers(model: ContextModel, data: TensorDictBase, history_len: int)
     model.dynamics.fit_normalizers(obs, action, next_obs)
     history, mask = rebuild_history(data, history_len)
     for encoder in (model.context_encoder, model.trajectory_encoder):
-        if encoder is not None:
-            encoder.fit_normalizer(history, mask)
+        fit_encoder_normalizer(encoder, history, mask)  # optional for a user's encoder
 
 
 def train_context_model(

@@ -8,7 +8,9 @@ Examples::
     python -m torchrl_domino.train resume=/tmp/run                  # continue a killed run
 
 The run directory (``hydra.run.dir``) holds ``.hydra/`` (the resolved config and the overrides),
-``checkpoints/last.pt``, ``csv/``, ``wandb/`` and ``results.json``. See docs/quickstart.md.
+``train.log``, ``checkpoints/last.pt``, ``csv/``, ``wandb/``, ``table.txt`` and ``results.json``; it is
+printed when the run starts and when it ends. A directory that already holds a run is refused (resume it,
+or pass ``overwrite=true``). See docs/quickstart.md.
 """
 
 from __future__ import annotations
@@ -45,9 +47,15 @@ from torchrl_domino.training.encoder_sources import (
 from torchrl_domino.training.model_based import ModelBasedTrainer
 from torchrl_domino.training.ppo import PPOTrainer
 from torchrl_domino.training.report import format_table
+from torchrl_domino.training.run_dir import (
+    WANDB_RUN_ID_FILE,
+    RunDirError,
+    claim_run_dir,
+    explicit_run_dir,
+)
 from torchrl_domino.training.run_logger import RunLogger
 
-WANDB_RUN_ID_FILE = "wandb_run_id"
+log = logging.getLogger("torchrl_domino")
 
 
 def resume_overrides(overrides: Sequence[str]) -> list[str]:
@@ -168,29 +176,46 @@ def _encoder_label(cfg: DictConfig, choices) -> str:
     return {"none": "none", "run": "run-encoder"}.get(source, choices["loss"])
 
 
+def _title(cfg: DictConfig, trainer: Any) -> str:
+    """The table's first line, e.g. ``domino on domino_envs/Pendulum-m-l-v0, budget cpu, seed 0: 3
+    iterations, 2400 frames, 170 s``."""
+    choices = HydraConfig.get().runtime.choices
+    counters = trainer.counters
+    if choices["algo"] == "mb":
+        method, done = choices["loss"], f"{counters.iteration} iterations"
+    else:
+        method, done = f"ppo+{_encoder_label(cfg, choices)}", f"{counters.updates} updates"
+    return (
+        f"{method} on {cfg.env.env_id}, budget {choices['budget']}, seed {cfg.seed}: "
+        f"{done}, {counters.frames} frames, {counters.seconds:.0f} s"
+    )
+
+
+def _fail(error: BaseException, run_dir: Path) -> SystemExit:
+    log.error("error: %s (run directory: %s)", error, run_dir)  # into train.log; stderr gets it below
+    return SystemExit(f"error: {error}")
+
+
 def run(cfg: DictConfig) -> None:
     """The Hydra task: build, (resume,) train, print the table, write ``results.json``."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the table
+    log.info("run directory: %s%s", run_dir, " (resuming)" if cfg.resume is not None else "")
     torch.manual_seed(cfg.seed)
     try:
+        if cfg.resume is None and checkpoint_path(run_dir).is_file():  # a default-named dir reused
+            claim_run_dir(run_dir, overwrite=cfg.overwrite)
         trainer = build_trainer(cfg, run_dir, resuming=cfg.resume is not None)
         if cfg.resume is not None:
             trainer.resume()
-    except (ValueError, TypeError, KeyError, InstantiationException) as error:
-        raise SystemExit(f"error: {_unwrap(error)}") from None
+    except (ValueError, TypeError, KeyError, InstantiationException) as error:  # RunDirError too
+        raise _fail(_unwrap(error), run_dir) from None
     try:
         results = trainer.train()
     except NonFiniteLossError as error:
-        raise SystemExit(f"error: {error}") from None
+        raise _fail(error, run_dir) from None
     choices = HydraConfig.get().runtime.choices
-    method = choices["loss"] if choices["algo"] == "mb" else f"ppo+{_encoder_label(cfg, choices)}"
-    title = (
-        f"{method} on {cfg.env.env_id}, budget {choices['budget']}, seed {cfg.seed}: "
-        f"{trainer.counters.frames} frames, {trainer.counters.seconds:.0f} s"
-    )
-    table = format_table(results, title)
-    print(table)
+    table = format_table(results, _title(cfg, trainer))
     summary = {"algo": choices["algo"], **trainer.counters.__dict__}
     if hasattr(trainer, "buffer"):
         summary["buffer_size"] = len(trainer.buffer)
@@ -198,6 +223,8 @@ def run(cfg: DictConfig) -> None:
     (run_dir / "table.txt").write_text(table + "\n")
     if trainer.logger is not None:
         trainer.logger.close(wait_for_files=True)
+    log.info("%s", table)
+    log.info("run directory: %s (table.txt, results.json, train.log, checkpoints/)", run_dir)
 
 
 _hydra_main = hydra.main(config_path=str(RECIPES_DIR), config_name=CONFIG_NAME, version_base="1.3")(run)
@@ -209,8 +236,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         overrides = encoder_run_overrides(resume_overrides(argv))
         # Hydra's own flags (--cfg job, --help, -m, ...) pass through; overrides are key=value or ~key.
-        check_overrides([o for o in overrides if not o.startswith("-") and ("=" in o or o.startswith("~"))])
-    except (ConfigError, CheckpointError) as error:
+        cfg = check_overrides(
+            [o for o in overrides if not o.startswith("-") and ("=" in o or o.startswith("~"))]
+        )
+        run_dir = explicit_run_dir(overrides)
+        if run_dir is not None and cfg.resume is None and not any(o.startswith("-") for o in overrides):
+            claim_run_dir(run_dir, overwrite=cfg.overwrite)
+    except (ConfigError, CheckpointError, RunDirError) as error:
         raise SystemExit(f"error: {error}") from None
     sys.argv = [sys.argv[0], *overrides]
     _hydra_main()

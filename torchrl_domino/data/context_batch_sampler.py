@@ -68,15 +68,15 @@ def _randint_below(high: Tensor, generator: torch.Generator | None) -> Tensor:
 
 @dataclass
 class _Table:
-    """Per-trajectory bookkeeping of one storage state (rows = kept trajectories, ``E`` of them)."""
+    """Per-trajectory bookkeeping of one storage state (rows = stored trajectories, ``E`` of them)."""
 
     num_steps: int  # N = len(storage); storage positions wrap modulo N (full circular buffer)
     start: Tensor  # [E] storage position of the first stored step
     length: Tensor  # [E] stored steps
-    min_length: int  # the shortest kept trajectory (host-side, so no device sync at sample time)
+    min_length: int  # the shortest trajectory (host-side, so no device sync at sample time)
     traj_id: Tensor  # [E]
     setting: Tensor  # [E]
-    row_of_pos: Tensor  # [N] row of the trajectory holding each position, −1 for a dropped one
+    row_of_pos: Tensor  # [N] row of the trajectory holding each position
     order: Tensor  # [E] rows sorted by setting (stable): each setting's rows are contiguous
     group: Tensor  # [E] index of the row's setting among the distinct settings
     group_start: Tensor  # [G] first position in `order` of each setting
@@ -142,7 +142,11 @@ class ContextBatchSampler:
     * **Same episode:** the anchor's trajectory, an ``H``-history ending at a uniform time in ``[H, len]``
       other than ``t``.
     * **Other episodes:** ``K−1`` trajectories other than the anchor's (any setting), each an ``H``-history
-      ending at a uniform time in ``[H, len]``.
+      ending at a uniform time in ``[min(H, len), len]``.
+    * **Short trajectories** (fewer than ``H + F`` steps: an early termination, the cut at a collection's
+      end) never give an anchor, but with ``drop_short_trajectories=True`` they still give positives,
+      negatives and other-episode histories, masked in front where they are shorter than the segment. An
+      env that falls over early then still contributes its setting's negatives.
 
     Every history the sampler builds lies within one stored trajectory, so it equals the ``history``
     that HistoryStack wrote online at that step (tested), also for a trajectory whose first steps a
@@ -162,16 +166,22 @@ class ContextBatchSampler:
             (``("next", observation_key)`` is read too).
         confounders_key: copied for the anchor if the storage has it; ``None`` never copies.
         drop_short_trajectories: trajectories with fewer than ``H + F`` stored steps raise a
-            ``ValueError`` by default; ``True`` skips them instead. A collector batch that ends
-            mid-episode, or a circular buffer that overwrote the start of the oldest trajectory,
-            leaves such stubs, so online training usually wants ``True``.
+            ``ValueError`` by default; ``True`` skips them as anchors instead (they still serve as
+            contrastive segments, see above). Early terminations, a collector batch that ends
+            mid-episode, or a circular buffer that overwrote the start of the oldest trajectory leave
+            such stubs, so online training usually wants ``True``.
         generator: drives every random draw (the SliceSampler's too): the same seed and the same
             buffer give the same batch. It must live on the storage's device.
+        contrastive: ``False`` draws only what ``L_pred`` reads (``history``, ``window``, the ids,
+            ``confounders``, ``index``): no ``positive``/``negatives``/``same_episode``/
+            ``other_episodes``, and no need for two settings. For presets without InfoNCE (T-MCL,
+            CaDM, no context), which must not fail for want of negatives they never use.
 
     Raises (from :meth:`sample`, before any draw; one-line messages): ``ValueError`` for an empty or
     non-tensor storage, a missing key (also a ``KeyError``; the message lists the stored keys), a
     setting that changes inside a trajectory, a trajectory shorter than ``H + F`` (its id, length and
-    the minimum) or none left after dropping them, and fewer than two distinct settings.
+    the minimum) or none left after dropping them, and (``contrastive=True`` only) fewer than two
+    distinct settings.
 
     The per-trajectory table is rebuilt only when ``len(storage)`` or the buffer's ``write_count``
     changed since the last call (the latter also catches writes into a full circular buffer); in-place
@@ -203,6 +213,7 @@ class ContextBatchSampler:
         confounders_key: NestedKey | None = keys.CONFOUNDERS,
         drop_short_trajectories: bool = False,
         generator: torch.Generator | None = None,
+        contrastive: bool = True,
     ) -> None:
         if not hasattr(replay_buffer, "storage"):
             raise ValueError(
@@ -223,6 +234,7 @@ class ContextBatchSampler:
         self.action_key = unravel_key(action_key)
         self.confounders_key = None if confounders_key is None else unravel_key(confounders_key)
         self.drop_short_trajectories = bool(drop_short_trajectories)
+        self.contrastive = bool(contrastive)
         # The anchor draw is exactly SliceSampler's: a trajectory uniformly, then a slice of H + F
         # steps uniformly inside it; strict_length drops the trajectories our table drops (< H + F
         # steps). truncated_key/init_key None: it returns indices only and never gathers storage
@@ -267,7 +279,7 @@ class ContextBatchSampler:
             f"segment_len={self.segment_len}, num_negatives={self.num_negatives}, "
             f"batch_size={self.batch_size}, traj_key={self.traj_key!r}, "
             f"setting_key={self.setting_key!r}, "
-            f"drop_short_trajectories={self.drop_short_trajectories})"
+            f"drop_short_trajectories={self.drop_short_trajectories}, contrastive={self.contrastive})"
         )
 
     # ------------------------------------------------------------------ trajectory table
@@ -354,9 +366,9 @@ class ContextBatchSampler:
                 "(are the trajectory ids unique?)"
             )
 
-        keep = length >= self.min_trajectory_len
-        if not bool(keep.all()):
-            short = (~keep).nonzero()[:, 0]
+        long_enough = length >= self.min_trajectory_len
+        if not bool(long_enough.all()):
+            short = (~long_enough).nonzero()[:, 0]
             first = int(short[0])
             if not self.drop_short_trajectories:
                 raise ValueError(
@@ -365,17 +377,15 @@ class ContextBatchSampler:
                     f"{self.min_trajectory_len} ({short.numel()} of {num_trajs} trajectories are short); "
                     "pass drop_short_trajectories=True to skip them"
                 )
-            if not bool(keep.any()):
+            if not bool(long_enough.any()):
                 raise ValueError(
                     f"ContextBatchSampler: all {num_trajs} trajectories are shorter than the minimum "
                     f"history_len + future_len = {self.min_trajectory_len} (longest: {int(length.max())} "
                     "steps); collect longer trajectories or lower history_len/future_len"
                 )
-        row_of_traj = torch.where(keep, keep.long().cumsum(0) - 1, -1)
-        start, length, traj_setting = start[keep], length[keep], traj_setting[keep]
 
         distinct, group, group_count = torch.unique(traj_setting, return_inverse=True, return_counts=True)
-        if distinct.numel() < 2:
+        if self.contrastive and distinct.numel() < 2:
             raise ValueError(
                 f"ContextBatchSampler: the replay buffer holds a single {self.setting_key!r} "
                 f"({int(distinct[0])}, in {start.numel()} usable trajectories); the negatives of "
@@ -392,7 +402,7 @@ class ContextBatchSampler:
             min_length=int(length.min()),
             traj_id=traj_ids[start],
             setting=traj_setting,
-            row_of_pos=row_of_traj[traj_of_pos],
+            row_of_pos=traj_of_pos,
             order=order,
             group=group,
             group_start=group_start,
@@ -493,12 +503,15 @@ class ContextBatchSampler:
         index, _ = self._slice_sampler.sample(storage, b * (h + f))
         slices = index[0].reshape(b, h + f)
         rows = table.row_of_pos[slices[:, 0]]
-        if bool((rows < 0).any()):  # SliceSampler's trajectories and ours disagree: a bug, not a user error
-            raise RuntimeError("ContextBatchSampler: SliceSampler drew a trajectory the table dropped")
+        if bool((table.length[rows] < h + f).any()):  # SliceSampler and our table disagree: a bug
+            raise RuntimeError("ContextBatchSampler: SliceSampler drew a trajectory shorter than H + F")
         # t: time of step t within its stored trajectory (the step right after the history)
         t = (slices[:, 0] - table.start[rows]) % table.num_steps + h
         anchor_pos = slices[:, h]
         window_pos = slices[:, h:]
+        if not self.contrastive:
+            ((history, history_mask),) = self._histories(table, [(rows, t, h)])
+            return self._batch(table, rows, anchor_pos, window_pos, history, history_mask)
 
         # -- positive (Eq. 7): another trajectory of the anchor's setting, drawn among the setting's
         #    other `count - 1` rows by skipping the anchor's own rank; alone in its setting -> itself
@@ -526,7 +539,9 @@ class ContextBatchSampler:
         # -- other episodes (Eq. 8, c_j-): K-1 trajectories other than the anchor's, any setting
         u = _randint_below(torch.full((b, k), num_rows - 1, device=device), gen)
         other_rows = u + (u >= rows.unsqueeze(-1)).long()
-        other_ends = h + _randint_below(table.length[other_rows] - h + 1, gen)
+        other_length = table.length[other_rows]
+        other_low = other_length.clamp(max=h)
+        other_ends = other_low + _randint_below(other_length - other_low + 1, gen)
 
         (
             (history, history_mask),
@@ -544,8 +559,6 @@ class ContextBatchSampler:
                 (other_rows, other_ends, h),
             ],
         )
-        columns = table.columns
-        window = window_pos.reshape(-1)
 
         def tagged(batch: list[int], hist: Tensor, mask: Tensor, source_rows: Tensor) -> TensorDict:
             return TensorDict(
@@ -559,6 +572,30 @@ class ContextBatchSampler:
                 device=device,
             )
 
+        out = self._batch(table, rows, anchor_pos, window_pos, history, history_mask)
+        out.update(
+            {
+                keys.POSITIVE: tagged([b], pos_history, pos_mask, pos_rows),
+                keys.NEGATIVES: tagged([b, k], neg_history, neg_mask, neg_rows),
+                keys.SAME_EPISODE: tagged([b], same_history, same_mask, rows),
+                keys.OTHER_EPISODES: tagged([b, k], other_history, other_mask, other_rows),
+            }
+        )
+        return out
+
+    def _batch(
+        self,
+        table: _Table,
+        rows: Tensor,
+        anchor_pos: Tensor,
+        window_pos: Tensor,
+        history: Tensor,
+        history_mask: Tensor,
+    ) -> TensorDict:
+        """The anchor's part of a batch: its history, window, ids, confounders and storage index."""
+        b, f = window_pos.shape
+        columns = table.columns
+        window = window_pos.reshape(-1)
         out = TensorDict(
             {
                 keys.HISTORY: history,
@@ -570,19 +607,15 @@ class ContextBatchSampler:
                         keys.NEXT_OBSERVATION: self._rows(columns["next_observation"], window, (b, f)),
                     },
                     batch_size=[b, f],
-                    device=device,
+                    device=table.device,
                 ),
-                keys.POSITIVE: tagged([b], pos_history, pos_mask, pos_rows),
-                keys.NEGATIVES: tagged([b, k], neg_history, neg_mask, neg_rows),
-                keys.SAME_EPISODE: tagged([b], same_history, same_mask, rows),
-                keys.OTHER_EPISODES: tagged([b, k], other_history, other_mask, other_rows),
                 self.setting_key: table.setting[rows],
                 self.traj_key: table.traj_id[rows],
                 "index": anchor_pos,
             },
             batch_size=[b],
-            device=device,
+            device=table.device,
         )
-        if "confounders" in table.columns:
+        if "confounders" in columns:
             out.set(self.confounders_key, self._cast(table, columns["confounders"][anchor_pos]))
         return out

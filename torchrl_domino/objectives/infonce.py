@@ -73,9 +73,11 @@ class DecomposedInfoNCELoss(LossModule):
         reduction: str = "mean",
     ) -> None:
         super().__init__()
-        if context_encoder.context_dim != trajectory_encoder.context_dim:
+        # An encoder that does not declare its context_dim is checked by its first batch instead.
+        context_dim = getattr(context_encoder, "context_dim", trajectory_encoder.context_dim)
+        if context_dim != trajectory_encoder.context_dim:
             raise ValueError(
-                f"context_dim of the context encoder ({context_encoder.context_dim}) and of the "
+                f"context_dim of the context encoder ({context_dim}) and of the "
                 f"trajectory encoder ({trajectory_encoder.context_dim}) must match"
             )
         self.context_encoder = context_encoder

@@ -22,7 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 
-from torchrl_domino.modules import ContextEncoder, ContextualDynamics, TrajectoryEncoder
+from torchrl_domino.modules import (
+    ContextEncoder,
+    ContextualDynamics,
+    TrajectoryEncoder,
+    context_shape,
+    transition_dim,
+)
 from torchrl_domino.objectives.domino import DominoLoss
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
 from torchrl_domino.objectives.prediction import PredictionLoss
@@ -100,7 +106,8 @@ def build_context_model(
     ``dynamics_factory(obs_dim, act_dim, context_size=, context_mode=, num_heads=)`` replace the
     default classes (the recipes pass Hydra partials here, so a user can point at their own class).
     With an ``encoder_factory``, ``history_len`` and ``context_dim`` are read from the encoder it
-    builds; with a ``dynamics_factory``, ``hidden_size``, ``depth`` and ``ensemble_size`` are its own.
+    builds (its attributes, or its output's shape: see :mod:`~torchrl_domino.modules.encoder_contract`);
+    with a ``dynamics_factory``, ``hidden_size``, ``depth`` and ``ensemble_size`` are its own.
     """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)
@@ -112,7 +119,13 @@ def build_context_model(
         )
     encoder = encoder_factory(obs_dim, act_dim, num_contexts=num_contexts) if num_contexts > 0 else None
     if encoder is not None:
-        history_len, context_dim = encoder.history_len, encoder.context_dim
+        history_len = getattr(encoder, "history_len", history_len)
+        built_contexts, context_dim = context_shape(encoder, history_len, transition_dim(obs_dim, act_dim))
+        if built_contexts != num_contexts:
+            raise ValueError(
+                f"the encoder writes {built_contexts} context vectors; preset {preset.name!r} needs "
+                f"num_contexts={num_contexts}"
+            )
     dynamics = dynamics_factory(
         obs_dim,
         act_dim,

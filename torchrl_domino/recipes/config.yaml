@@ -18,9 +18,17 @@ defaults:
 seed: 0          # seeds torch, the planner, the batch sampler and every env
 progress: true   # tqdm bars on collection, training and evaluation
 resume: null     # a run directory: continue that run from its last checkpoint (its own config is reused)
+overwrite: false # true: a hydra.run.dir that holds an earlier run is cleared instead of refused
 
 hydra:
   run:
     dir: runs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.loss}_${hydra:runtime.choices.env}_s${seed}
   job:
     chdir: false
+  job_logging:  # Hydra's default, with plain lines on the console (train.log keeps the timestamps)
+    formatters:
+      plain:
+        format: '%(message)s'
+    handlers:
+      console:
+        formatter: plain

@@ -16,12 +16,17 @@ from torch import nn
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.probing import fit_normalizers, replay_buffer_of
 from torchrl_domino.training.checkpoint import CheckpointError, load_checkpoint
-from torchrl_domino.training.collection import collect_steps
+from torchrl_domino.training.collection import (
+    check_contrastive_collection,
+    collect_steps,
+    schedule_collection,
+)
 from torchrl_domino.training.context_updater import ContextModelUpdater
 from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
 
@@ -81,7 +86,8 @@ class EncoderPretraining:
     Args:
         episodes: random episodes collected (under random train settings).
         epochs: passes over them, ``ceil(steps / batch_size)`` gradient steps each.
-        lr, batch_size, num_negatives, future_len: as in the model-based recipe.
+        lr, batch_size, num_negatives, future_len, episodes_per_setting: as in the model-based
+            recipe (the episodes' settings are drawn without replacement).
     """
 
     def __init__(
@@ -92,9 +98,14 @@ class EncoderPretraining:
         batch_size: int = 128,
         num_negatives: int = 15,
         future_len: int = 5,
+        episodes_per_setting: int = 1,
     ) -> None:
+        check_positive_ints(
+            "pretrain.", episodes=episodes, epochs=epochs, episodes_per_setting=episodes_per_setting
+        )
         self.episodes, self.epochs, self.lr = episodes, epochs, lr
         self.batch_size, self.num_negatives, self.future_len = batch_size, num_negatives, future_len
+        self.episodes_per_setting = episodes_per_setting
 
     def __call__(
         self, model: ContextModel, env_factory: DominoEnvFactory, seed: int = 0, progress: bool = True
@@ -104,9 +115,15 @@ class EncoderPretraining:
             raise ValueError(
                 f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO"
             )
+        contrastive = model.loss.infonce_loss is not None
+        if contrastive:
+            check_contrastive_collection("pretrain.episodes", self.episodes, self.episodes_per_setting)
         env = env_factory.collection_env("train")
         env.set_seed(seed + 17)
         try:
+            schedule_collection(
+                env, env_factory.info().confounder_space, self.episodes, self.episodes_per_setting, seed
+            )
             data = collect_steps(
                 env,
                 RandomPolicy(env.action_spec),
@@ -128,6 +145,7 @@ class EncoderPretraining:
             batch_size=self.batch_size,
             drop_short_trajectories=True,
             generator=torch.Generator().manual_seed(seed + 19),
+            contrastive=contrastive,
         )
         updater = ContextModelUpdater(model, self.lr)
         steps = self.epochs * -(-data.numel() // self.batch_size)

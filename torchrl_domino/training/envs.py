@@ -28,8 +28,10 @@ def make_env(
     history_len: int,
     split: str = "train",
     settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
+    settings_shard: tuple[int, int] | None = None,
 ) -> TransformedEnv:
-    """One domino env: random settings of ``split`` per episode, or the fixed ``settings``.
+    """One domino env: random settings of ``split`` per episode, or the fixed ``settings``
+    (``settings_shard``: see :class:`~torchrl_domino.transforms.ConfounderSampler`).
 
     Writes ``observation`` (float32), ``confounders``, ``setting_id``, ``history`` ``[H, 2·o+a]`` and
     ``history_mask`` ``[H]``.
@@ -38,26 +40,33 @@ def make_env(
     return TransformedEnv(
         GymEnv(env_id, max_episode_steps=episode_len),
         Compose(
-            ConfounderSampler(split=split, settings=settings),
+            ConfounderSampler(split=split, settings=settings, settings_shard=settings_shard),
             DoubleToFloat(),
             HistoryStack(history_len=history_len),
         ),
     )
 
 
-def _make_env_without_settings(env_id: str, episode_len: int, history_len: int, split: str) -> TransformedEnv:
-    return make_env(env_id, episode_len, history_len, split)
+def _make_worker_env(
+    env_id: str, episode_len: int, history_len: int, split: str, settings_shard: tuple[int, int]
+) -> TransformedEnv:
+    return make_env(env_id, episode_len, history_len, split, settings_shard=settings_shard)
 
 
 def make_collection_env(
     env_id: str, episode_len: int, history_len: int, num_workers: int, split: str = "train"
 ) -> EnvBase:
-    """``num_workers`` copies in a ``ParallelEnv`` (a plain env when ``num_workers == 1``)."""
+    """``num_workers`` copies in a ``ParallelEnv`` (a plain env when ``num_workers == 1``).
+
+    They draw random settings of ``split``; worker ``i`` holds ``settings_shard=(i, num_workers)``, so
+    :func:`~torchrl_domino.transforms.schedule_settings` gives each worker its own part of a schedule.
+    """
     if num_workers == 1:
         return make_env(env_id, episode_len, history_len, split)
     return ParallelEnv(
         num_workers,
-        partial(_make_env_without_settings, env_id, episode_len, history_len, split),
+        partial(_make_worker_env, env_id, episode_len, history_len, split),
+        create_env_kwargs=[{"settings_shard": (i, num_workers)} for i in range(num_workers)],
         mp_start_method="fork",
     )
 

@@ -5,10 +5,12 @@ checkpoint and the logging would lose those scalars; a marker file written after
 entries reached the loggers, and the next call (on resume) logs the rest. A kill *during* the logging
 leaves some of an entry's rows in the CSV files but no marker for them, so before logging the rest, the
 CSV rows at or after the first unlogged step are dropped: each step ends up in the CSV exactly once.
+The marker itself is replaced atomically, so a kill never leaves it half written.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,4 +40,6 @@ def log_pending(
         for index in range(logged, len(history)):
             logger.log(history[index]["scalars"], step=_entry_step(history, index, step_key))
     marker.parent.mkdir(parents=True, exist_ok=True)
-    marker.write_text(str(len(history)))
+    partial = marker.with_suffix(".tmp")
+    partial.write_text(str(len(history)))
+    os.replace(partial, marker)  # a kill mid-write (CI saw an empty marker) leaves the old one

@@ -41,7 +41,11 @@ from torchrl_domino.training.checkpoint import (
     rng_states,
     save_checkpoint,
 )
-from torchrl_domino.training.collection import collect_steps
+from torchrl_domino.training.collection import (
+    check_contrastive_collection,
+    collect_steps,
+    schedule_collection,
+)
 from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
 from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
@@ -68,6 +72,8 @@ def _check_budget(
     trajectories_per_iteration: int,
     epochs: int,
     future_len: int,
+    episodes_per_setting: int,
+    contrastive: bool,
 ) -> None:
     """One-line errors for budgets the loop cannot run, before any env or model work starts."""
     check_positive_ints(
@@ -76,6 +82,7 @@ def _check_budget(
         trajectories_per_iteration=trajectories_per_iteration,
         epochs=epochs,
         future_len=future_len,
+        episodes_per_setting=episodes_per_setting,
     )
     window = env_factory.history_len + future_len
     if env_factory.episode_len < window:
@@ -83,10 +90,9 @@ def _check_budget(
             f"env.episode_len={env_factory.episode_len} is too short for one training window: it must be "
             f">= history_len + future_len = {env_factory.history_len} + {future_len} = {window}"
         )
-    if trajectories_per_iteration < 2:
-        raise ValueError(
-            f"algo.trajectories_per_iteration={trajectories_per_iteration} must be >= 2: InfoNCE needs "
-            "trajectories of at least two settings"
+    if contrastive:
+        check_contrastive_collection(
+            "algo.trajectories_per_iteration", trajectories_per_iteration, episodes_per_setting
         )
     if trajectories_per_iteration % env_factory.num_workers:
         raise ValueError(
@@ -111,6 +117,11 @@ class ModelBasedTrainer:
             gradient steps.
         batch_size, lr: Adam on both the encoders and the dynamics (128, 1e-4).
         num_negatives, future_len: K − 1 (15) and H_future (5) of the batches.
+        episodes_per_setting: consecutive episodes of each drawn setting in an iteration's collection;
+            the settings are drawn without replacement (see
+            :func:`~torchrl_domino.transforms.draw_schedule`), so an iteration holds
+            ``trajectories_per_iteration / episodes_per_setting`` distinct settings (1: the paper's
+            one episode per setting, distinct settings).
         eval_train_settings: how many train settings to evaluate (spread evenly; ``None``: all).
         eval_test_settings: how many test settings to evaluate (``None``: all).
         prediction_horizon: steps of the multi-step prediction error (H_future).
@@ -134,13 +145,23 @@ class ModelBasedTrainer:
         lr: float = 1e-4,
         num_negatives: int = 15,
         future_len: int = 5,
+        episodes_per_setting: int = 1,
         eval_train_settings: int | None = 8,
         eval_test_settings: int | None = None,
         prediction_horizon: int = 5,
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
-        _check_budget(env_factory, iterations, trajectories_per_iteration, epochs, future_len)
+        contrastive = context_model.loss.infonce_loss is not None  # only InfoNCE needs negatives
+        _check_budget(
+            env_factory,
+            iterations,
+            trajectories_per_iteration,
+            epochs,
+            future_len,
+            episodes_per_setting,
+            contrastive,
+        )
         self.model = context_model
         self.env_factory = env_factory
         self.logger = logger
@@ -151,6 +172,7 @@ class ModelBasedTrainer:
         self.epochs = epochs
         self.batch_size = batch_size
         self.future_len = future_len
+        self.episodes_per_setting = episodes_per_setting
         self.prediction_horizon = prediction_horizon
         self.collect_chunk = min(collect_chunk, env_factory.episode_len)
         self.progress = progress
@@ -181,6 +203,7 @@ class ModelBasedTrainer:
             batch_size=batch_size,
             drop_short_trajectories=True,  # early terminations and the cut at a batch's end
             generator=self.sampler_generator,
+            contrastive=contrastive,
         )
         self.updater = ContextModelUpdater(context_model, lr)
         self._train_settings = evaluation_settings(info.confounder_space, "train", eval_train_settings)
@@ -257,6 +280,13 @@ class ModelBasedTrainer:
     def _collect(self, iteration: int) -> dict[str, float]:
         env = self._collection_env_built()
         env.set_seed(self._env_seed(iteration))
+        schedule_collection(
+            env,
+            self.info.confounder_space,
+            self.trajectories_per_iteration,
+            self.episodes_per_setting,
+            seed=self._env_seed(iteration),
+        )
         policy = RandomPolicy(env.action_spec) if iteration == 0 else self.planner
         self.planner.reset_plans()
         data = collect_steps(

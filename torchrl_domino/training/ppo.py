@@ -28,7 +28,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.modules import ContextEncoder, make_actor, make_critic
+from torchrl_domino.modules import ContextEncoder, context_shape, make_actor, make_critic, transition_dim
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.checkpoint import (
     load_checkpoint,
@@ -149,7 +149,11 @@ class PPOTrainer:
         self.counters = PPOCounters()
         self.info = env_factory.info()
 
-        context_size = encoder.num_contexts * encoder.context_dim if encoder is not None else 0
+        context_size = 0
+        if encoder is not None:
+            dims = transition_dim(self.info.obs_dim, self.info.act_dim)
+            num_contexts, context_dim = context_shape(encoder, env_factory.history_len, dims)
+            context_size = num_contexts * context_dim
         action_spec = self._env_built().action_spec_unbatched
         self.actor = make_actor(self.info.obs_dim, context_size, action_spec, hidden_sizes)
         self.critic = make_critic(self.info.obs_dim, context_size, hidden_sizes)

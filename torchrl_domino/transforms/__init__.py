@@ -1,7 +1,20 @@
 """Environment transforms: confounder sampling and history stacking."""
 
-from torchrl_domino.transforms.confounder_sampler import ConfounderSampler, switch_split
+from torchrl_domino.transforms.confounder_sampler import (
+    ConfounderSampler,
+    draw_schedule,
+    schedule_settings,
+    switch_split,
+)
 from torchrl_domino.transforms.context_transform import ContextTransform
 from torchrl_domino.transforms.history_stack import HistoryStack, rebuild_history
 
-__all__ = ["ConfounderSampler", "ContextTransform", "HistoryStack", "rebuild_history", "switch_split"]
+__all__ = [
+    "ConfounderSampler",
+    "ContextTransform",
+    "HistoryStack",
+    "draw_schedule",
+    "rebuild_history",
+    "schedule_settings",
+    "switch_split",
+]

@@ -8,7 +8,7 @@ evaluate each algorithm in unseen environments with confounders outside the trai
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -54,7 +54,15 @@ class ConfounderSampler(Transform):
             base env, so the sampler derives its generator from the env's seed: the sequence repeats
             with the same seed, and ``ParallelEnv``/``SerialEnv`` workers, which get distinct seeds,
             never draw the same sequence. Without an env seed, ``seed`` alone fixes the sequence.
+        settings_shard: ``(index, count)``: of an explicit ``settings`` list, this sampler cycles only
+            through ``settings[index::count]``. Give worker ``i`` of a ``ParallelEnv`` of ``W`` workers
+            ``settings_shard=(i, W)``: one :func:`schedule_settings` call, which sends the same list to
+            every worker, then gives each worker its own part, so no two workers run the same entry.
+            ``None`` (the default) cycles through the whole list. Random sampling ignores it.
         confounders_key / setting_id_key: output keys.
+
+    ``reward_fn``, ``done_fn`` and ``confounder_space`` expose the env's batched reward and
+    termination functions and its confounders, for planners and scripts.
 
     The sampler must sit directly on an unbatched ``GymEnv`` of a ``domino_envs`` id, because it sets
     the physics of that simulator; in a ``ParallelEnv`` put it inside each worker's env::
@@ -71,12 +79,14 @@ class ConfounderSampler(Transform):
         split: str = "train",
         settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
         seed: int | None = None,
+        settings_shard: tuple[int, int] | None = None,
         confounders_key: str = keys.CONFOUNDERS,
         setting_id_key: str = keys.SETTING_ID,
     ) -> None:
         super().__init__(in_keys=[], out_keys=[confounders_key, setting_id_key])
         self.split = _check_split(split)
         self.seed = seed
+        self.settings_shard = _check_shard(settings_shard)
         self.confounders_key = confounders_key
         self.setting_id_key = setting_id_key
         self._settings = self._as_setting_list(settings)
@@ -103,7 +113,18 @@ class ConfounderSampler(Transform):
 
     @property
     def confounder_space(self) -> ConfounderSpace:
+        """The env's confounders: names, train and test sets, setting ids."""
         return self._env().confounder_space
+
+    @property
+    def reward_fn(self) -> Callable[..., Any]:
+        """The env's batched reward ``reward_fn(obs, action, next_obs)`` ``[..., d] -> [...]``."""
+        return self._env().reward_fn
+
+    @property
+    def done_fn(self) -> Callable[..., Any]:
+        """The env's batched termination rule ``done_fn(next_obs)`` ``[..., o] -> [...]``."""
+        return self._env().done_fn
 
     @staticmethod
     def _as_setting_list(settings: Any) -> list[Mapping[str, float]] | None:
@@ -186,7 +207,7 @@ class ConfounderSampler(Transform):
             candidates = space.settings(self.split)
             return candidates[int(self._rng.integers(len(candidates)))]
         if self._cycle is None:
-            self._cycle = itertools.cycle(range(len(self._settings)))
+            self._cycle = itertools.cycle(_shard_indices(len(self._settings), self.settings_shard))
         return space.validate(self._settings[next(self._cycle)])
 
     def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
@@ -234,6 +255,24 @@ class ConfounderSampler(Transform):
     def __repr__(self) -> str:
         mode = "random" if self._settings is None else f"{len(self._settings)} setting(s)"
         return f"{type(self).__name__}(split={self.split!r}, mode={mode}, seed={self.seed})"
+
+
+def _check_shard(shard: tuple[int, int] | None) -> tuple[int, int] | None:
+    if shard is None:
+        return None
+    index, count = (int(v) for v in shard)
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"settings_shard={tuple(shard)!r} must be (index, count) with 0 <= index < count")
+    return index, count
+
+
+def _shard_indices(num_settings: int, shard: tuple[int, int] | None) -> list[int]:
+    """The positions of a ``num_settings`` list that a sampler with ``shard`` cycles through."""
+    if shard is None:
+        return list(range(num_settings))
+    index, count = shard
+    own = list(range(index, num_settings, count))
+    return own or [index % num_settings]  # a list shorter than the shard count: share an entry
 
 
 # -- reaching the samplers of a (batched) env ----------------------------------------------------
@@ -292,3 +331,47 @@ def switch_split(env: EnvBase, split: str) -> None:
     _check_split(split)
     if _call_on_samplers(env, "set_split", split) == 0:
         raise ValueError(f"no ConfounderSampler found in {type(env).__name__}")
+
+
+def schedule_settings(env: EnvBase, settings: Sequence[Mapping[str, float]]) -> None:
+    """Makes every ConfounderSampler in ``env`` cycle through ``settings`` from its next reset on.
+
+    Each sampler takes the part its ``settings_shard`` names (all of ``settings`` without one), so a
+    ``ParallelEnv`` whose worker ``i`` has ``settings_shard=(i, W)`` runs episode ``k`` of worker ``i``
+    under ``settings[i + k·W]`` (cycling within its part): with distinct entries no two workers share
+    a setting. :func:`draw_schedule` makes such a list.
+    """
+    settings = list(settings)
+    if _call_on_samplers(env, "set_settings", settings) == 0:
+        raise ValueError(f"no ConfounderSampler found in {type(env).__name__}")
+
+
+def draw_schedule(
+    space: ConfounderSpace,
+    split: str,
+    num_episodes: int,
+    episodes_per_setting: int = 1,
+    generator: np.random.Generator | None = None,
+) -> list[Setting]:
+    """The settings of ``num_episodes`` episodes: ``ceil(num_episodes / episodes_per_setting)``
+    settings of ``split`` drawn uniformly *without* replacement (every setting once before any
+    repeats, when more are needed than the split has), each repeated ``episodes_per_setting`` times
+    in a row.
+
+    Uniform random draws with replacement can put every episode of a short collection in one
+    setting (two workers drawing the same of 25 settings: 4 %), and InfoNCE then has no negatives;
+    drawing without replacement gives ``min(ceil(num_episodes / episodes_per_setting), n)``
+    distinct settings.
+    """
+    if num_episodes < 1 or episodes_per_setting < 1:
+        raise ValueError(
+            f"num_episodes={num_episodes} and episodes_per_setting={episodes_per_setting} must be >= 1"
+        )
+    candidates = space.settings(_check_split(split))
+    rng = generator if generator is not None else np.random.default_rng()
+    needed = -(-num_episodes // episodes_per_setting)
+    order: list[int] = []
+    while len(order) < needed:
+        order += rng.permutation(len(candidates)).tolist()
+    chosen = [candidates[i] for i in order[:needed]]
+    return [s for s in chosen for _ in range(episodes_per_setting)][:num_episodes]

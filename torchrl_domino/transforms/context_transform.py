@@ -7,7 +7,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
-from torchrl_domino.modules import ContextEncoder
+from torchrl_domino.modules import ContextEncoder, context_shape
 
 
 class ContextTransform(Transform):
@@ -22,7 +22,7 @@ class ContextTransform(Transform):
     outputs, so the first step of every episode would have no context.
     """
 
-    def __init__(self, encoder: ContextEncoder) -> None:
+    def __init__(self, encoder: ContextEncoder) -> None:  # or any encoder of the contract
         super().__init__(in_keys=list(encoder.in_keys), out_keys=list(encoder.out_keys))
         self.encoder = encoder
 
@@ -37,7 +37,9 @@ class ContextTransform(Transform):
         return self._call(tensordict)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        shape = (*observation_spec.shape, self.encoder.num_contexts, self.encoder.context_dim)
+        history_len, transition_dim = observation_spec[self.in_keys[0]].shape[-2:]
+        num_contexts, context_dim = context_shape(self.encoder, history_len, transition_dim)
+        shape = (*observation_spec.shape, num_contexts, context_dim)
         device = observation_spec.device
         observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)
         return observation_spec

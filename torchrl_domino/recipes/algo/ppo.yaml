@@ -32,3 +32,4 @@ pretrain:
   batch_size: 128
   num_negatives: 15
   future_len: 5
+  episodes_per_setting: 1  # settings drawn without replacement, so InfoNCE has negatives

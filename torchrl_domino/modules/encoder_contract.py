@@ -1,0 +1,53 @@
+"""What any context encoder must provide to take ``ContextEncoder``'s place (docs/components.md,
+"Swapping the context encoder").
+
+Required:
+
+* a ``TensorDictModule`` whose ``in_keys`` are ``history`` ``[*, H, D]`` and ``history_mask``
+  ``[*, H]`` (``D = 2·obs_dim + act_dim``, the ``HistoryStack`` layout) and whose ``out_keys[0]`` is
+  ``context`` ``[*, N, m]``;
+* ``encoder.module(history, mask)``, the same map on tensors (what ``TensorDictModule(net, ...)``
+  gives for a ``net.forward(history, mask)``): the losses, the planner and evaluation call it.
+
+Optional, used when present:
+
+* ``num_contexts`` and ``context_dim`` (N and m): otherwise :func:`context_shape` reads them off one
+  forward pass on a zero history;
+* ``history_len`` (H): otherwise the caller's (the recipe's ``encoder.history_len``);
+* ``fit_normalizer(history, mask)``: called on the training data before each training phase, as
+  ``ContextEncoder`` fits its input statistics; an encoder without one gets no call.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def context_shape(encoder: nn.Module, history_len: int, transition_dim: int) -> tuple[int, int]:
+    """``(num_contexts, context_dim)`` of ``encoder``: its attributes, or the shape of its context for
+    one zero history ``[1, history_len, transition_dim]`` with every slot valid."""
+    num_contexts = getattr(encoder, "num_contexts", None)
+    context_dim = getattr(encoder, "context_dim", None)
+    if num_contexts is not None and context_dim is not None:
+        return int(num_contexts), int(context_dim)
+    parameter = next(encoder.parameters(), None)
+    dtype = parameter.dtype if parameter is not None else torch.float32
+    device = parameter.device if parameter is not None else None
+    history = torch.zeros(1, history_len, transition_dim, dtype=dtype, device=device)
+    mask = torch.ones(1, history_len, dtype=torch.bool, device=device)
+    with torch.no_grad():
+        context = encoder.module(history, mask)
+    if context.dim() != 3 or context.shape[0] != 1:
+        raise ValueError(
+            f"{type(encoder).__name__}.module(history [1, {history_len}, {transition_dim}], mask) returned "
+            f"shape {list(context.shape)}; a context encoder must return [*, num_contexts, context_dim]"
+        )
+    return int(context.shape[1]), int(context.shape[2])
+
+
+def fit_encoder_normalizer(encoder: nn.Module | None, history: Tensor, mask: Tensor) -> None:
+    """Calls ``encoder.fit_normalizer(history, mask)`` when the encoder has one."""
+    fit = getattr(encoder, "fit_normalizer", None)
+    if callable(fit):
+        fit(history, mask)

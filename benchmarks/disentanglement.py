@@ -6,12 +6,12 @@ data from the train settings, exactly as ``tests/test_learning.py`` does, then f
 each head alone to (mass, length) on training episodes and scores it on held-out episodes. Disentangled
 heads would give a matrix with one high entry per row and per column.
 
-It runs two variants side by side on the same data: the paper's unclamped objective
-(``cross_floor=None``) and the cross terms floored at 0 (``cross_floor=0.0``, what the learning test
-uses). The last lines print each variant's matrix in one row: ``per_head_r2[<variant>]=...``.
+It runs the cross estimators side by side on the same data: the paper's unclamped objective
+(``cross_estimator=paper``), the estimates floored at 0 (``floor``) and CLUB's upper bound (``club``).
+The last lines print each variant's matrix in one row: ``per_head_r2[<variant>]=...``.
 
-    python benchmarks/disentanglement.py            # 2400 steps per variant, ~4 min on 2 cores
-    python benchmarks/disentanglement.py --quick    # 600 steps per variant, ~1 min
+    python benchmarks/disentanglement.py            # 2400 steps per variant, ~6 min on 2 cores
+    python benchmarks/disentanglement.py --quick    # 600 steps per variant, ~1.5 min
 """
 
 from __future__ import annotations
@@ -44,12 +44,12 @@ def main() -> None:
     train_data = collect_random_episodes(ENV_ID, 120, 80, seed=args.seed)
     test_data = collect_random_episodes(ENV_ID, 40, 80, seed=args.seed + 1)
     results = {}
-    for floor in (None, 0.0):
+    for estimator in ("paper", "floor", "club"):
         experiment = train_and_probe(
-            train_data, test_data, NAMES, 3, 1, steps, seed=args.seed, cross_floor=floor
+            train_data, test_data, NAMES, 3, 1, steps, seed=args.seed, cross_estimator=estimator
         )
-        print(f"cross_floor={floor}: last losses {experiment.last_losses}")
-        results[f"cross_floor={floor}"] = experiment.trained
+        print(f"cross_estimator={estimator}: last losses {experiment.last_losses}")
+        results[f"cross_estimator={estimator}"] = experiment.trained
     for variant, result in results.items():
         print(f"\nheld-out R² of a ridge probe, {variant} ({steps} steps):")
         print(format_matrix(result))

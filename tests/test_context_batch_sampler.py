@@ -14,7 +14,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, GymEnv, TransformedEnv
 
 from torchrl_domino import keys
-from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.data import ContextBatchSampler, positive_other_episode
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
 H, F, K1 = 4, 3, 5  # history_len, future_len, num_negatives (= K − 1)
@@ -59,7 +59,14 @@ def make_buffer(trajs: dict[int, tuple[int, int]] = TRAJS, capacity: int = 1000,
 
 
 def make_sampler(buffer, seed: int | None = 0, **kwargs) -> ContextBatchSampler:
-    kwargs = {"history_len": H, "future_len": F, "num_negatives": K1, "batch_size": 64, **kwargs}
+    kwargs = {
+        "history_len": H,
+        "future_len": F,
+        "num_negatives": K1,
+        "batch_size": 64,
+        "min_history": H,
+        **kwargs,
+    }
     generator = None if seed is None else torch.Generator().manual_seed(seed)
     return ContextBatchSampler(buffer, generator=generator, **kwargs)
 
@@ -157,44 +164,84 @@ def test_contrastive_samples_follow_the_setting_and_episode_rules():
     batch = make_sampler(make_buffer(), batch_size=1000).sample()
     traj, _, t = decode(batch[keys.HISTORY])
     setting = batch[keys.SETTING_ID]
+    alone = setting == 2  # traj 15 is the only trajectory of setting 2: documented fallback
 
-    def sampled(key):
-        sub = batch[key]
-        src, _, end = decode(sub[keys.HISTORY], sub[keys.HISTORY_MASK])
-        assert sub[keys.HISTORY_MASK].all()  # segment_len = H <= every length: full segments
+    def sampled(key, rows=slice(None)):
+        sub = batch[key][rows]
+        src, first, end = decode(sub[keys.HISTORY], sub[keys.HISTORY_MASK])
         assert torch.equal(src, sub[keys.TRAJ_IDS])  # the tags say where the segment came from
         assert torch.equal(setting_of(src), sub[keys.SETTING_ID])
-        assert ((end >= H) & (end <= length_of(src))).all()
+        assert ((end >= 1) & (end <= length_of(src))).all()
+        return src, first, end
+
+    def full_segments(src, first, end):
+        assert (end - first == H).all()  # segment_len = H <= every length: full segments
         # both ends of the range are drawn: the segment from the first step, the one up to the last
         assert (end == H).any() and (end == length_of(src)).any()
-        return src, end
 
-    alone = setting == 2  # traj 15 is the only trajectory of setting 2: documented fallback
-    pos, pos_end = sampled(keys.POSITIVE)
+    pos, pos_first, pos_end = sampled(keys.POSITIVE)
     assert torch.equal(setting_of(pos), setting)
+    full_segments(pos[~alone], pos_first[~alone], pos_end[~alone])
     assert (pos[~alone] != traj[~alone]).all()
-    assert (pos[alone] == traj[alone]).all() and (pos_end[alone] != t[alone]).all() and alone.any()
+    # alone: its own episode, sharing no step with the anchor's history [t - H, t) or window [t, t + F)
+    assert (pos[alone] == traj[alone]).all() and alone.any()
+    before, after = pos_end[alone] <= t[alone] - H, pos_first[alone] >= t[alone] + F
+    assert (before | after).all() and before.any() and after.any()
+    assert (pos_end[alone][after] - pos_first[alone][after] == H).all()  # only full ones after
     # all other trajectories of the anchor's setting are used, e.g. both partners of traj 10
     assert set(pos[traj == 10].tolist()) == {11, 12}
 
-    neg, _ = sampled(keys.NEGATIVES)
+    neg, neg_first, neg_end = sampled(keys.NEGATIVES)
+    full_segments(neg, neg_first, neg_end)
     assert (setting_of(neg) != setting.unsqueeze(-1)).all()
     assert set(neg[setting == 0].unique().tolist()) == {13, 14, 15}
 
-    same, same_end = sampled(keys.SAME_EPISODE)
-    assert torch.equal(same, traj) and (same_end != t).all()
+    # same episode (c_j+): another history of the anchor's episode, no transition in common
+    same, same_first, same_end = sampled(keys.SAME_EPISODE)
+    assert torch.equal(same, traj)
+    before, after = same_end <= t - H, same_first >= t
+    assert (before | after).all() and before.any() and after.any()
     assert (same_end == length_of(traj)).any()  # the history after the last step is a valid one
 
-    other, _ = sampled(keys.OTHER_EPISODES)
+    other, other_first, other_end = sampled(keys.OTHER_EPISODES)
+    full_segments(other, other_first, other_end)
     assert (other != traj.unsqueeze(-1)).all()
     assert (setting_of(other) == setting.unsqueeze(-1)).any()  # other episodes: any setting
+
+
+def test_anchors_at_episode_starts_have_masked_histories_down_to_an_empty_one():
+    """min_history=0 (the default): the encoder is trained on what the planner sees at t < H."""
+    sampler = make_sampler(make_buffer(), batch_size=3000, min_history=0)
+    batch = sampler.sample()
+    valid = batch[keys.HISTORY_MASK].sum(-1)
+    assert set(valid.tolist()) == set(range(H + 1))  # 0 .. H valid slots
+    empty = valid == 0
+    assert (batch[keys.HISTORY][empty] == 0).all()
+    filled = ~empty
+    _, first, t = decode(batch[keys.HISTORY][filled], batch[keys.HISTORY_MASK][filled])
+    assert torch.equal(t - first, valid[filled])  # the history is everything since the start
+    assert (first[valid[filled] < H] == 0).all()
+    # the window starts at t: t = number of valid slots whenever the history is short
+    window_t = batch[keys.WINDOW, keys.OBSERVATION][:, 0, 1].long()
+    assert torch.equal(window_t[valid < H], valid[valid < H])
+    assert sampler.min_trajectory_len == F
+    with pytest.raises(ValueError, match=r"min_history must be an int in \[0, history_len=4\], got 5"):
+        make_sampler(make_buffer(), min_history=H + 1)
+
+
+def test_the_fraction_of_positives_from_another_episode_is_reported():
+    batch = make_sampler(make_buffer(), batch_size=2000).sample()
+    alone = (batch[keys.SETTING_ID] == 2).float().mean()  # setting 2 has one trajectory
+    assert positive_other_episode(batch) == pytest.approx(1 - float(alone))
+    assert positive_other_episode(make_sampler(make_buffer({1: (20, 0), 2: (20, 1)})).sample()) == 0.0
 
 
 def test_segment_len_longer_than_some_trajectories_is_masked_in_front():
     long_segment = 22  # trajectories 10 (20), 12 (18), 15 (19) are shorter than that
     batch = make_sampler(make_buffer(), batch_size=400, segment_len=long_segment).sample()
-    for key in (keys.POSITIVE, keys.NEGATIVES):
-        sub = batch[key]
+    other_episode = batch[keys.POSITIVE, keys.TRAJ_IDS] != batch[keys.TRAJ_IDS]
+    for key, rows in ((keys.POSITIVE, other_episode), (keys.NEGATIVES, slice(None))):
+        sub = batch[key][rows]
         assert sub[keys.HISTORY].shape[-2:] == (long_segment, D)
         src, first, end = decode(sub[keys.HISTORY], sub[keys.HISTORY_MASK])
         n = length_of(src)
@@ -250,8 +297,7 @@ def test_real_rollout_histories_equal_history_stack_online(rollouts):
     # the anchor's history is HistoryStack's at step t; the window is the next F stored steps
     assert batch[keys.HISTORY].dtype == torch.float32
     assert torch.equal(batch[keys.HISTORY], data[keys.HISTORY][index])
-    assert torch.equal(batch[keys.HISTORY_MASK], data[keys.HISTORY_MASK][index])
-    assert batch[keys.HISTORY_MASK].all()
+    assert torch.equal(batch[keys.HISTORY_MASK], data[keys.HISTORY_MASK][index])  # episode starts too
     window = index.unsqueeze(-1) + torch.arange(5)
     assert (data[keys.TRAJ_IDS][window] == batch[keys.TRAJ_IDS].unsqueeze(-1)).all()
     assert torch.equal(batch[keys.WINDOW, keys.OBSERVATION], data[keys.OBSERVATION][window])
@@ -260,9 +306,11 @@ def test_real_rollout_histories_equal_history_stack_online(rollouts):
     assert torch.equal(batch[keys.SETTING_ID], data[keys.SETTING_ID][index])
     assert torch.equal(batch[keys.CONFOUNDERS], data[keys.CONFOUNDERS][index])
 
-    # every other history equals an online one (root or "next" of a step) of the trajectory it is tagged with
+    # every other history equals an online one (root or "next" of a step) of the trajectory it is tagged
+    # with, masked in front where it is (an episode's first steps); none is empty
     online = torch.cat([data[keys.HISTORY], data["next", keys.HISTORY]])
-    online_full = torch.cat([data[keys.HISTORY_MASK], data["next", keys.HISTORY_MASK]]).all(-1)
+    online_mask = torch.cat([data[keys.HISTORY_MASK], data["next", keys.HISTORY_MASK]])
+    online_full = online_mask.any(-1)
     online_traj = data[keys.TRAJ_IDS].repeat(2)
     for key in HIST_KEYS:
         sub = batch[key].reshape(-1)

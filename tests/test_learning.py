@@ -30,7 +30,14 @@ def test_trained_context_predicts_length_on_held_out_episodes():
     train_data = collect_random_episodes(ENV_ID, TRAIN_EPISODES, EPISODE_LEN, seed=0)
     test_data = collect_random_episodes(ENV_ID, TEST_EPISODES, EPISODE_LEN, seed=1)
     result = train_and_probe(
-        train_data, test_data, NAMES, obs_dim=3, act_dim=1, steps=STEPS, progress=False, cross_floor=0.0
+        train_data,
+        test_data,
+        NAMES,
+        obs_dim=3,
+        act_dim=1,
+        steps=STEPS,
+        progress=False,
+        cross_estimator="floor",
     )
     trained, untrained = result.trained.all_heads, result.untrained.all_heads
     print(

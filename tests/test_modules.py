@@ -40,7 +40,7 @@ def test_context_encoder_shapes_and_keys(num_contexts):
 
 def test_context_encoder_architecture_is_three_hidden_layers_and_single_layer_heads():
     encoder = ContextEncoder(OBS, ACT, H, num_contexts=2, context_dim=10)
-    linears = [m for m in encoder.module.mlp.modules() if isinstance(m, nn.Linear)]
+    linears = [m for m in encoder.module.body.mlp.modules() if isinstance(m, nn.Linear)]
     assert [lin.out_features for lin in linears] == [256, 128, 64, 2 * 10]
 
 

@@ -95,10 +95,13 @@ def test_info_nce_symmetric_under_permuting_negatives():
 # ------------------------------------------------------------------ decomposed InfoNCE
 
 
-def make_infonce(num_contexts: int) -> DecomposedInfoNCELoss:
+def make_infonce(num_contexts: int, cross_estimator: str = "paper", **kwargs) -> DecomposedInfoNCELoss:
     torch.manual_seed(0)
     return DecomposedInfoNCELoss(
-        ContextEncoder(OBS, ACT, H, num_contexts=num_contexts), TrajectoryEncoder(OBS, ACT)
+        ContextEncoder(OBS, ACT, H, num_contexts=num_contexts),
+        TrajectoryEncoder(OBS, ACT),
+        cross_estimator=cross_estimator,
+        **kwargs,
     )
 
 
@@ -125,6 +128,88 @@ def test_decomposed_infonce_is_eq6():
     )
     by_hand = info_nce(context[:, 0], same[:, 2], others[:, :, 2], 0.1)
     assert torch.allclose(cross[:, 0, 2], by_hand, atol=1e-6)
+
+
+@pytest.mark.parametrize("reduction", ["mean", "sum", "none"])
+def test_the_floor_estimator_clamps_each_batch_mean_cross_estimate_at_zero(reduction):
+    paper, floor = make_infonce(3, "paper"), make_infonce(3, "floor", reduction=reduction)
+    batch = make_batch(batch=64)
+    context = paper.context_encoder.module(batch["history"], batch["history_mask"])
+    trajectory = paper.context_trajectory_terms(context, batch)
+    cross = paper.cross_context_terms(context, batch)
+    kept = cross * (cross.mean(0) > 0)
+    per_sample = -trajectory.sum(-1) + kept.sum((-2, -1))
+    got = floor(batch)["loss_infonce"]
+    expected = {"mean": per_sample.mean(), "sum": per_sample.sum(), "none": per_sample}[reduction]
+    assert torch.allclose(got, expected, atol=1e-5)
+    assert torch.allclose(  # for the mean: -Σ I(c_i; T) + Σ_{i≠j} max(mean_b I(c_i; c_j), 0)
+        floor.__class__(paper.context_encoder, paper.trajectory_encoder, cross_estimator="floor")(batch)[
+            "loss_infonce"
+        ],
+        -trajectory.sum(-1).mean() + cross.mean(0).clamp_min(0).sum(),
+        atol=1e-5,
+    )
+
+
+def test_floored_keeps_the_pairs_with_a_positive_batch_mean():
+    from torchrl_domino.objectives.cross_estimators import floored
+
+    cross = torch.tensor([[[0.0, 2.0], [-3.0, 0.0]], [[0.0, -1.0], [1.0, 0.0]]])  # means: 0.5, -1
+    assert torch.equal(floored(cross), torch.tensor([[[0.0, 2.0], [0.0, 0.0]], [[0.0, -1.0], [0.0, 0.0]]]))
+    assert floored(cross).mean(0).sum() == cross.mean(0).clamp_min(0).sum()
+
+
+def test_the_none_estimator_drops_the_cross_terms():
+    loss = make_infonce(3, "none")
+    batch = make_batch()
+    context = loss.context_encoder.module(batch["history"], batch["history_mask"])
+    expected = -loss.context_trajectory_terms(context, batch).sum(-1).mean()
+    assert loss(batch)["loss_infonce"].item() == pytest.approx(expected.item(), rel=1e-5)
+    with pytest.raises(ValueError, match="cross_estimator='clubs' is not allowed; choose one of paper,"):
+        make_infonce(3, "clubs")
+
+
+def club_batch_with_dependent_heads(dependent: bool, generator: torch.Generator, batch: int = 128):
+    """Contexts [B, 2, m]: head 1 copies head 0 (dependent) or is drawn independently of it."""
+    head0 = torch.randn(batch, 4, generator=generator)
+    head1 = head0.clone() if dependent else torch.randn(batch, 4, generator=generator)
+    return torch.stack([head0, head1], dim=1)
+
+
+def test_club_reads_dependence_as_positive_and_independence_as_about_zero():
+    """CLUB's minimum is independence: with a fitted critic, copied heads score high, independent
+    ones about 0 on fresh samples (unlike the InfoNCE lower bound, which minimisation drives below 0)."""
+    from torchrl_domino.objectives.cross_estimators import PairwiseGaussianCritic, club_terms
+
+    estimates = {}
+    for dependent in (True, False):
+        torch.manual_seed(0)
+        g = torch.Generator().manual_seed(3)
+        critic = PairwiseGaussianCritic(num_contexts=2, context_dim=4)
+        optimizer = torch.optim.Adam(critic.parameters(), lr=3e-3)
+        for _ in range(200):  # fit q(c_j | c_i) by maximum likelihood, on fresh draws
+            _, nll = club_terms(critic, club_batch_with_dependent_heads(dependent, g))
+            optimizer.zero_grad()
+            nll.mean().backward()
+            optimizer.step()
+        cross, _ = club_terms(critic, club_batch_with_dependent_heads(dependent, g, batch=512))
+        estimates[dependent] = cross[:, 0, 1].mean().item()
+    assert estimates[True] > 1.0 and abs(estimates[False]) < 0.1 * estimates[True]
+
+
+def test_club_gradients_reach_the_encoder_from_the_estimate_and_the_critic_from_its_nll():
+    loss = make_infonce(2, "club")
+    batch = make_batch(batch=32)
+    out = loss(batch)
+    assert set(out.keys()) >= {"loss_infonce", "loss_cross_critic"}
+    encoder_params = list(loss.context_encoder.parameters())
+    critic_params = list(loss.cross_critic.parameters())
+    grads = torch.autograd.grad(out["loss_cross_critic"], encoder_params + critic_params, allow_unused=True)
+    assert all(g is None for g in grads[: len(encoder_params)])  # the critic's loss never moves g_φ
+    assert any(g is not None and g.abs().sum() > 0 for g in grads[len(encoder_params) :])
+    grads = torch.autograd.grad(out["loss_infonce"], critic_params, allow_unused=True)
+    assert all(g is None for g in grads)  # the encoder's estimate never moves the critic
+    assert out["infonce_cross"].shape == (2, 2) and out["infonce_cross"][0, 0] == 0
 
 
 def test_one_context_reduces_to_mino():

@@ -15,31 +15,46 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino import keys
-from torchrl_domino.data import ContextBatchSampler
-from torchrl_domino.modules import ContextEncoder, fit_encoder_normalizer
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
+from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
-from torchrl_domino.transforms import ConfounderSampler, rebuild_history
+from torchrl_domino.training import ContextModelUpdater, fit_normalizers
+from torchrl_domino.training.envs import env_info
+from torchrl_domino.transforms import ConfounderSampler, draw_schedule, rebuild_history
 
 
 def collect_random_episodes(
-    env_id: str, num_episodes: int, episode_len: int, split: str = "train", seed: int = 0
+    env_id: str,
+    num_episodes: int,
+    episode_len: int,
+    split: str = "train",
+    seed: int = 0,
+    episodes_per_setting: int | None = None,
 ) -> TensorDictBase:
     """``num_episodes`` random-action episodes as one flat ``[num_episodes · episode_len]`` tensordict.
 
     Collected with a TorchRL ``Collector`` over ``GymEnv`` + ``ConfounderSampler(split)``; the steps
-    carry ``setting_id``, ``confounders`` and ``("collector", "traj_ids")``.
+    carry ``setting_id``, ``confounders`` and ``("collector", "traj_ids")``. Settings are drawn
+    uniformly at random per episode, or, with ``episodes_per_setting``, without replacement with that
+    many episodes each (:func:`~torchrl_domino.transforms.draw_schedule`, as the recipes collect).
     """
-    env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), ConfounderSampler(split=split))
+    settings = None
+    if episodes_per_setting is not None:
+        space = env_info(env_id).confounder_space
+        generator = np.random.default_rng([0x5C4ED, seed])
+        settings = draw_schedule(space, split, num_episodes, episodes_per_setting, generator)
+    sampler = ConfounderSampler(split=split, settings=settings)
+    env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), sampler)
     env.set_seed(seed)
     torch.manual_seed(seed)
     frames = num_episodes * episode_len
@@ -49,22 +64,6 @@ def collect_random_episodes(
     return data
 
 
-def replay_buffer_of(data: TensorDictBase) -> TensorDictReplayBuffer:
-    """A TorchRL replay buffer holding exactly the flat steps ``data`` ``[N]``."""
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(data.shape[0]))
-    buffer.extend(data)
-    return buffer
-
-
-def fit_normalizers(model: ContextModel, data: TensorDictBase, history_len: int) -> None:
-    """Fits every normaliser of ``model`` on the stored steps ``data`` ``[N]``."""
-    obs, action, next_obs = data[keys.OBSERVATION], data[keys.ACTION], data["next", keys.OBSERVATION]
-    model.dynamics.fit_normalizers(obs, action, next_obs)
-    history, mask = rebuild_history(data, history_len)
-    for encoder in (model.context_encoder, model.trajectory_encoder):
-        fit_encoder_normalizer(encoder, history, mask)  # optional for a user's encoder
-
-
 def train_context_model(
     model: ContextModel,
     sampler: ContextBatchSampler,
@@ -72,17 +71,17 @@ def train_context_model(
     lr: float = 1e-3,
     progress: bool = True,
 ) -> dict[str, float]:
-    """``steps`` Adam steps on the sum of ``model.loss``'s ``loss_*`` entries; returns the last ones."""
-    optimizer = torch.optim.Adam(model.loss.parameters(), lr=lr)
-    last: dict[str, float] = {}
-    for _ in tqdm(range(steps), desc=f"training {model.preset.name}", disable=not progress):
-        out = model.loss(sampler.sample())
-        loss = sum(value for key, value in out.items() if key.startswith("loss_"))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        last = {k: float(v.detach()) for k, v in out.items() if k.startswith("loss_")}
-    return last
+    """``steps`` updates of :class:`~torchrl_domino.training.ContextModelUpdater` (Algorithm 1's
+    alternation, what the recipes run); returns the mean of each logged value over the last 10%."""
+    updater = ContextModelUpdater(model, lr)
+    tail = max(steps // 10, 1)
+    sums: dict[str, float] = {}
+    for step in tqdm(range(steps), desc=f"training {model.preset.name}", disable=not progress):
+        values = updater.step(sampler.sample(), where=f"step {step}")
+        if step >= steps - tail:
+            for name, value in values.items():
+                sums[name] = sums.get(name, 0.0) + value / tail
+    return sums
 
 
 @torch.no_grad()
@@ -169,11 +168,14 @@ def train_and_probe(
     num_negatives: int = 7,
     seed: int = 0,
     progress: bool = True,
+    lr: float = 1e-3,
+    sampler_kwargs: dict | None = None,
     **model_kwargs,
 ) -> ProbeExperiment:
     """Builds ``preset``, probes its untrained encoder, trains ``steps`` steps, probes again.
 
-    ``model_kwargs`` go to :func:`~torchrl_domino.objectives.build_context_model` (e.g. ``cross_floor``).
+    ``model_kwargs`` go to :func:`~torchrl_domino.objectives.build_context_model` (e.g.
+    ``cross_estimator``); ``sampler_kwargs`` to the batch sampler (e.g. ``min_history``).
     """
     torch.manual_seed(seed)
     model = build_context_model(preset, obs_dim, act_dim, len(names), history_len, **model_kwargs)
@@ -185,7 +187,10 @@ def train_and_probe(
         num_negatives=num_negatives,
         batch_size=batch_size,
         generator=torch.Generator().manual_seed(seed),
+        contrastive=model.loss.infonce_loss is not None,
+        drop_short_trajectories=True,
+        **(sampler_kwargs or {}),
     )
-    losses = train_context_model(model, sampler, steps, progress=progress)
+    losses = train_context_model(model, sampler, steps, lr=lr, progress=progress)
     trained = probe_contexts(model.context_encoder, train_data, test_data, names, history_len)
     return ProbeExperiment(untrained, trained, losses)

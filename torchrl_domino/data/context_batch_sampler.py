@@ -34,7 +34,7 @@ from torchrl.data import ReplayBuffer, SliceSampler, find_start_stop_traj
 
 from torchrl_domino import keys
 
-__all__ = ["ContextBatchSampler"]
+__all__ = ["ContextBatchSampler", "positive_other_episode"]
 
 
 class _MissingKeyError(KeyError, ValueError):
@@ -73,7 +73,6 @@ class _Table:
     num_steps: int  # N = len(storage); storage positions wrap modulo N (full circular buffer)
     start: Tensor  # [E] storage position of the first stored step
     length: Tensor  # [E] stored steps
-    min_length: int  # the shortest trajectory (host-side, so no device sync at sample time)
     traj_id: Tensor  # [E]
     setting: Tensor  # [E]
     row_of_pos: Tensor  # [N] row of the trajectory holding each position
@@ -108,7 +107,8 @@ class ContextBatchSampler:
     storage's device:
 
     * ``history`` ``[B, H, D]``, ``history_mask`` ``[B, H]``: the anchor's τ_t, transitions
-      ``t−H..t−1`` (the mask is all True, since ``t ≥ H``; it is kept for a uniform format);
+      ``t−H..t−1``, False for the slots before the episode start when ``t < H`` (as HistoryStack
+      writes the first steps of an episode, which the planner and the PPO policy act on);
     * ``("window", "observation")`` ``[B, F, *o]``, ``("window", "action")`` ``[B, F, *a]``,
       ``("window", "next_observation")`` ``[B, F, *o]``: the stored steps ``t..t+F−1`` (event shapes as
       stored), i.e. ``s_t..s_{t+F−1}``, ``a_t..a_{t+F−1}``, ``s_{t+1}..s_{t+F}``;
@@ -128,25 +128,32 @@ class ContextBatchSampler:
 
     Sampling rules (every draw is uniform, with replacement across the batch):
 
-    * **Anchor:** a trajectory, then ``t`` in ``[H, len − F]``, i.e. a
-      :class:`~torchrl.data.SliceSampler` slice of ``H + F`` steps: the first ``H`` give ``history``, the
-      last ``F`` the ``window``. Uniform over trajectories is Algorithm 1's "sample V*" (V counts episodes).
-    * **Positive:** a trajectory ``≠`` the anchor's with the anchor's ``setting_id``. **Fallback:** when the
-      anchor's setting has a single trajectory in the buffer, the segment comes from the anchor's own
-      trajectory, ending at a time other than ``t`` where possible (check ``("positive", traj_key)``
-      against ``traj_key`` to find these rows). The segment ends at a uniform time in
-      ``[min(L, len), len]``: normally ``L`` full transitions; only if ``L`` exceeds the trajectory's
-      length is it shorter, padded in front with zeros and mask False, as HistoryStack early in an episode.
+    * **Anchor:** a trajectory, then ``t`` in ``[min_history, len − F]``, i.e. a
+      :class:`~torchrl.data.SliceSampler` slice of ``min_history + F`` steps whose last ``F`` are the
+      ``window``; ``history`` holds the ``H`` transitions before ``t``, masked where they precede the
+      episode. ``min_history=0`` (the default) trains on episode starts down to an empty history;
+      ``min_history=H`` is the paper's rule (full histories only). Uniform over trajectories is
+      Algorithm 1's "sample V*" (V counts episodes).
+    * **Positive:** a trajectory ``≠`` the anchor's with the anchor's ``setting_id``, a segment ending at
+      a uniform time in ``[min(L, len), len]``: normally ``L`` full transitions; only if ``L`` exceeds the
+      trajectory's length is it shorter, padded in front with zeros and mask False, as HistoryStack early
+      in an episode. **Fallback:** when the anchor's setting has a single trajectory in the buffer, a
+      segment of the anchor's own trajectory that shares no step with the anchor's history or window
+      (ending before the history, or a full segment starting after the window); only when the
+      trajectory has no such room, any segment ending at a time other than ``t``. Compare
+      ``("positive", traj_key)`` with ``traj_key`` to find these rows (:func:`positive_other_episode`);
+      collecting two episodes per setting (``draw_schedule(..., episodes_per_setting=2)``) avoids them.
     * **Negatives:** ``K−1`` trajectories with a setting other than the anchor's (independently, so a
       trajectory may repeat), each a segment as above.
-    * **Same episode:** the anchor's trajectory, an ``H``-history ending at a uniform time in ``[H, len]``
-      other than ``t``.
+    * **Same episode:** the anchor's trajectory, an ``H``-history sharing no transition with the anchor's
+      history (uniform over those that end before it and those that start at or after ``t``); only
+      when there is none, any history ending at a time other than ``t``.
     * **Other episodes:** ``K−1`` trajectories other than the anchor's (any setting), each an ``H``-history
       ending at a uniform time in ``[min(H, len), len]``.
-    * **Short trajectories** (fewer than ``H + F`` steps: an early termination, the cut at a collection's
-      end) never give an anchor, but with ``drop_short_trajectories=True`` they still give positives,
-      negatives and other-episode histories, masked in front where they are shorter than the segment. An
-      env that falls over early then still contributes its setting's negatives.
+    * **Short trajectories** (fewer than ``min_history + F`` steps: an early termination, the cut at a
+      collection's end) never give an anchor, but with ``drop_short_trajectories=True`` they still give
+      positives, negatives and other-episode histories, masked in front where they are shorter than the
+      segment. An env that falls over early then still contributes its setting's negatives.
 
     Every history the sampler builds lies within one stored trajectory, so it equals the ``history``
     that HistoryStack wrote online at that step (tested), also for a trajectory whose first steps a
@@ -165,13 +172,14 @@ class ContextBatchSampler:
         traj_key, setting_key, observation_key, action_key: storage keys
             (``("next", observation_key)`` is read too).
         confounders_key: copied for the anchor if the storage has it; ``None`` never copies.
-        drop_short_trajectories: trajectories with fewer than ``H + F`` stored steps raise a
+        drop_short_trajectories: trajectories with fewer than ``min_history + F`` stored steps raise a
             ``ValueError`` by default; ``True`` skips them as anchors instead (they still serve as
             contrastive segments, see above). Early terminations, a collector batch that ends
             mid-episode, or a circular buffer that overwrote the start of the oldest trajectory leave
             such stubs, so online training usually wants ``True``.
         generator: drives every random draw (the SliceSampler's too): the same seed and the same
             buffer give the same batch. It must live on the storage's device.
+        min_history: the fewest history transitions an anchor has (0 to ``H``; see **Anchor**).
         contrastive: ``False`` draws only what ``L_pred`` reads (``history``, ``window``, the ids,
             ``confounders``, ``index``): no ``positive``/``negatives``/``same_episode``/
             ``other_episodes``, and no need for two settings. For presets without InfoNCE (T-MCL,
@@ -214,6 +222,7 @@ class ContextBatchSampler:
         drop_short_trajectories: bool = False,
         generator: torch.Generator | None = None,
         contrastive: bool = True,
+        min_history: int = 0,
     ) -> None:
         if not hasattr(replay_buffer, "storage"):
             raise ValueError(
@@ -235,6 +244,15 @@ class ContextBatchSampler:
         self.confounders_key = None if confounders_key is None else unravel_key(confounders_key)
         self.drop_short_trajectories = bool(drop_short_trajectories)
         self.contrastive = bool(contrastive)
+        if (
+            isinstance(min_history, bool)
+            or not isinstance(min_history, int)
+            or not 0 <= min_history <= history_len
+        ):
+            raise ValueError(
+                f"min_history must be an int in [0, history_len={history_len}], got {min_history!r}"
+            )
+        self.min_history = min_history
         # The anchor draw is exactly SliceSampler's: a trajectory uniformly, then a slice of H + F
         # steps uniformly inside it; strict_length drops the trajectories our table drops (< H + F
         # steps). truncated_key/init_key None: it returns indices only and never gathers storage
@@ -244,7 +262,7 @@ class ContextBatchSampler:
         # (which draws groups of steps by key, not "everything but this group"), so they are drawn
         # from the small per-trajectory table below.
         self._slice_sampler = SliceSampler(
-            slice_len=self.history_len + self.future_len,
+            slice_len=self.min_history + self.future_len,
             traj_key=self.traj_key,
             strict_length=True,
             cache_values=True,
@@ -270,8 +288,8 @@ class ContextBatchSampler:
 
     @property
     def min_trajectory_len(self) -> int:
-        """``H + F``: the fewest stored steps a trajectory needs to give an anchor."""
-        return self.history_len + self.future_len
+        """``min_history + F``: the fewest stored steps a trajectory needs to give an anchor."""
+        return self.min_history + self.future_len
 
     def __repr__(self) -> str:
         return (
@@ -279,7 +297,8 @@ class ContextBatchSampler:
             f"segment_len={self.segment_len}, num_negatives={self.num_negatives}, "
             f"batch_size={self.batch_size}, traj_key={self.traj_key!r}, "
             f"setting_key={self.setting_key!r}, "
-            f"drop_short_trajectories={self.drop_short_trajectories}, contrastive={self.contrastive})"
+            f"drop_short_trajectories={self.drop_short_trajectories}, contrastive={self.contrastive}, "
+            f"min_history={self.min_history})"
         )
 
     # ------------------------------------------------------------------ trajectory table
@@ -399,7 +418,6 @@ class ContextBatchSampler:
             num_steps=num_steps,
             start=start,
             length=length,
-            min_length=int(length.min()),
             traj_id=traj_ids[start],
             setting=traj_setting,
             row_of_pos=traj_of_pos,
@@ -465,29 +483,52 @@ class ContextBatchSampler:
         next_obs = columns["next_observation"].index_select(0, flat_pos).reshape(num, -1)
         action = columns["action"].index_select(0, flat_pos).reshape(num, -1).to(obs.dtype)
         transitions = torch.cat([obs, action, next_obs - obs], dim=-1)
-        if max(length for _, _, length in requests) > table.min_length:
-            # only a segment longer than some trajectory can reach before its start
-            transitions.masked_fill_(~flat_mask.unsqueeze(-1), 0)
+        transitions.masked_fill_(~flat_mask.unsqueeze(-1), 0)  # slots before a trajectory's start
         chunks = transitions.split([p.numel() for p in positions])
         return [
             (chunk.reshape(*pos.shape, -1), mask)
             for chunk, pos, mask in zip(chunks, positions, masks, strict=True)
         ]
 
-    def _segment_ends(self, table: _Table, rows: Tensor, exclude: Tensor | None = None) -> Tensor:
-        """Uniform end times in ``[min(L, len), len]`` for trajectories ``rows``.
+    def _segment_ends(
+        self, table: _Table, rows: Tensor, exclude: Tensor | None = None, length: int | None = None
+    ) -> Tensor:
+        """Uniform end times in ``[min(L, len), len]`` for trajectories ``rows`` (``L = length``,
+        default ``segment_len``).
 
         Where ``exclude`` (a time per row, or −1 for none) lies in the range and the range has another
-        value, that time is never drawn (the fallback positive must not be the anchor's own history).
+        value, that time is never drawn.
         """
-        length = table.length[rows]
-        low = length.clamp(max=self.segment_len)
-        count = length - low + 1
+        seg_len = self.segment_len if length is None else length
+        traj_len = table.length[rows]
+        low = traj_len.clamp(max=seg_len)
+        count = traj_len - low + 1
         if exclude is None:
             return low + _randint_below(count, self.generator)
         skip = (exclude >= low) & (count > 1)
         ends = low + _randint_below(count - skip.long(), self.generator)
         return ends + (skip & (ends >= exclude)).long()
+
+    def _disjoint_ends(
+        self, table: _Table, rows: Tensor, span_start: Tensor, span_end: Tensor, seg_len: int, t: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """End times of ``seg_len``-segments of trajectories ``rows`` that share no step with
+        ``[span_start, span_end)``: uniform over those ending at or before ``span_start`` (masked in
+        front when shorter than ``seg_len``) and the full ones starting at or after ``span_end``.
+
+        Returns the ends and whether a disjoint one existed; where none does (a trajectory too short
+        around its anchor), the end is drawn as :meth:`_segment_ends` does, other than ``t``.
+        """
+        traj_len = table.length[rows]
+        before_low = span_start.clamp(max=seg_len).clamp(min=1)
+        before = (span_start - before_low + 1).clamp(min=0)
+        after_low = span_end + seg_len
+        after = (traj_len - after_low + 1).clamp(min=0)
+        found = before + after > 0
+        u = _randint_below((before + after).clamp(min=1), self.generator)
+        disjoint = torch.where(u < before, before_low + u, after_low + u - before)
+        fallback = self._segment_ends(table, rows, exclude=t, length=seg_len)
+        return torch.where(found, disjoint, fallback), found
 
     # ------------------------------------------------------------------ sampling
 
@@ -499,22 +540,26 @@ class ContextBatchSampler:
         b, h, f, k = self.batch_size, self.history_len, self.future_len, self.num_negatives
         device = table.device
 
-        # -- anchor: SliceSampler draws the H + F consecutive steps of one trajectory
-        index, _ = self._slice_sampler.sample(storage, b * (h + f))
-        slices = index[0].reshape(b, h + f)
+        # -- anchor: SliceSampler draws `min_history + F` consecutive steps of one trajectory: the
+        #    anchor time t follows the first `min_history` of them, the window is the last F. The
+        #    history before t has H slots, masked in front where t < H (an episode's first steps).
+        m = self.min_history
+        index, _ = self._slice_sampler.sample(storage, b * (m + f))
+        slices = index[0].reshape(b, m + f)
         rows = table.row_of_pos[slices[:, 0]]
-        if bool((table.length[rows] < h + f).any()):  # SliceSampler and our table disagree: a bug
-            raise RuntimeError("ContextBatchSampler: SliceSampler drew a trajectory shorter than H + F")
-        # t: time of step t within its stored trajectory (the step right after the history)
-        t = (slices[:, 0] - table.start[rows]) % table.num_steps + h
-        anchor_pos = slices[:, h]
-        window_pos = slices[:, h:]
+        if bool((table.length[rows] < m + f).any()):  # SliceSampler and our table disagree: a bug
+            raise RuntimeError("ContextBatchSampler: SliceSampler drew a trajectory shorter than its slice")
+        t = (slices[:, 0] - table.start[rows]) % table.num_steps + m
+        anchor_pos = slices[:, m]
+        window_pos = slices[:, m:]
         if not self.contrastive:
             ((history, history_mask),) = self._histories(table, [(rows, t, h)])
             return self._batch(table, rows, anchor_pos, window_pos, history, history_mask)
+        history_start = (t - h).clamp(min=0)  # the anchor's history and window: [history_start, t + F)
 
         # -- positive (Eq. 7): another trajectory of the anchor's setting, drawn among the setting's
-        #    other `count - 1` rows by skipping the anchor's own rank; alone in its setting -> itself
+        #    other `count - 1` rows by skipping the anchor's own rank. Alone in its setting: a segment
+        #    of its own trajectory that shares no step with the anchor's history or window.
         group = table.group[rows]
         count = table.group_count[group]
         first = table.group_start[group]
@@ -522,7 +567,8 @@ class ContextBatchSampler:
         u = _randint_below((count - 1).clamp(min=1), gen)
         pick = (first + u + (u >= table.rank[rows]).long()).clamp(max=table.order.numel() - 1)
         pos_rows = torch.where(alone, rows, table.order[pick])
-        pos_ends = self._segment_ends(table, pos_rows, exclude=torch.where(alone, t, -1))
+        own_ends, _ = self._disjoint_ends(table, rows, history_start, t + f, self.segment_len, t)
+        pos_ends = torch.where(alone, own_ends, self._segment_ends(table, pos_rows))
 
         # -- negatives (Eq. 7): K-1 trajectories outside the anchor's setting block of `order`
         num_rows = table.order.numel()
@@ -530,11 +576,9 @@ class ContextBatchSampler:
         neg_rows = table.order[torch.where(u >= first.unsqueeze(-1), u + count.unsqueeze(-1), u)]
         neg_ends = self._segment_ends(table, neg_rows)
 
-        # -- same episode (Eq. 8, c_j+): an H-history of the anchor's trajectory ending at a time in
-        #    [H, len] other than t (len - H >= F >= 1 choices)
-        length = table.length[rows]
-        same_ends = h + _randint_below(length - h, gen)
-        same_ends = same_ends + (same_ends >= t).long()
+        # -- same episode (Eq. 8, c_j+): another H-history of the anchor's trajectory, sharing no
+        #    transition with the anchor's history [history_start, t)
+        same_ends, _ = self._disjoint_ends(table, rows, history_start, t, h, t)
 
         # -- other episodes (Eq. 8, c_j-): K-1 trajectories other than the anchor's, any setting
         u = _randint_below(torch.full((b, k), num_rows - 1, device=device), gen)
@@ -619,3 +663,11 @@ class ContextBatchSampler:
         if "confounders" in columns:
             out.set(self.confounders_key, self._cast(table, columns["confounders"][anchor_pos]))
         return out
+
+
+def positive_other_episode(batch: TensorDictBase, traj_key: NestedKey = keys.TRAJ_IDS) -> float:
+    """The fraction of a batch's positives τ⁺ drawn from another episode than their anchor (the rest
+    fell back to a disjoint segment of the anchor's own episode): a diagnostic to log."""
+    traj_key = unravel_key(traj_key)
+    positive_key = (keys.POSITIVE, traj_key) if isinstance(traj_key, str) else (keys.POSITIVE, *traj_key)
+    return float((batch.get(positive_key) != batch.get(traj_key)).float().mean())

@@ -7,19 +7,19 @@ from collections.abc import Sequence
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
-from torchrl.modules import MLP
 
 from torchrl_domino import keys
-from torchrl_domino.modules.context_encoder import HistoryFeatures, transition_dim
+from torchrl_domino.modules.context_encoder import transition_dim
+from torchrl_domino.modules.history_bodies import history_body
 
 
 class TrajectoryEncoderNet(nn.Module):
     """``h_w``: a segment ``[*, L, D]`` (history format) with its mask ``[*, L]`` -> ``[*, m]``.
 
     "Both the positive trajectory ... and negative trajectory ... are encoded to R^m by h_w" (Sec.
-    4.2). The paper gives no architecture; this one mirrors ``g_φ``: normalised, masked slots,
-    flattened, through a 256-128-64 ReLU MLP to one ``m``-vector. One vector per segment keeps the K
-    segments of every anchor cheap (a per-transition encoder costs L times more).
+    4.2). The paper gives no architecture; this one mirrors ``g_φ`` with the same ``architecture``
+    choice: ``"mlp"`` (normalised, masked slots, flattened, through a 256-128-64 ReLU MLP) or ``"set"``
+    (per-transition MLP pooled over the valid slots), to one ``m``-vector.
     """
 
     def __init__(
@@ -28,21 +28,23 @@ class TrajectoryEncoderNet(nn.Module):
         act_dim: int,
         segment_len: int = 10,
         context_dim: int = 10,
-        hidden_sizes: Sequence[int] = (256, 128, 64),
-        activation: type[nn.Module] = nn.ReLU,
+        hidden_sizes: Sequence[int] | None = None,
+        architecture: str = "mlp",
+        **set_options,
     ) -> None:
         super().__init__()
         self.context_dim = context_dim
-        self.features = HistoryFeatures(segment_len, transition_dim(obs_dim, act_dim))
-        self.mlp = MLP(
-            in_features=self.features.out_features,
-            out_features=context_dim,
-            num_cells=list(hidden_sizes),
-            activation_class=activation,
+        self.body = history_body(
+            architecture,
+            segment_len,
+            transition_dim(obs_dim, act_dim),
+            context_dim,
+            hidden_sizes,
+            **set_options,
         )
 
     def forward(self, segment: Tensor, mask: Tensor) -> Tensor:
-        return self.mlp(self.features(segment, mask))
+        return self.body(segment, mask)
 
 
 class TrajectoryEncoder(TensorDictModule):
@@ -50,6 +52,7 @@ class TrajectoryEncoder(TensorDictModule):
 
     The tensor-level call, used by the loss for positives and negatives alike, is
     ``encoder.module(segment, mask)`` with any leading dims; segments are ``segment_len`` long.
+    ``architecture`` and ``set_options`` as in :class:`~torchrl_domino.modules.ContextEncoder`.
     """
 
     def __init__(
@@ -58,12 +61,16 @@ class TrajectoryEncoder(TensorDictModule):
         act_dim: int,
         segment_len: int = 10,
         context_dim: int = 10,
-        hidden_sizes: Sequence[int] = (256, 128, 64),
+        hidden_sizes: Sequence[int] | None = None,
+        architecture: str = "mlp",
         segment_key: NestedKey = (keys.POSITIVE, keys.HISTORY),
         mask_key: NestedKey = (keys.POSITIVE, keys.HISTORY_MASK),
         embedding_key: NestedKey = (keys.POSITIVE, "embedding"),
+        **set_options,
     ) -> None:
-        net = TrajectoryEncoderNet(obs_dim, act_dim, segment_len, context_dim, hidden_sizes)
+        net = TrajectoryEncoderNet(
+            obs_dim, act_dim, segment_len, context_dim, hidden_sizes, architecture, **set_options
+        )
         super().__init__(net, in_keys=[segment_key, mask_key], out_keys=[embedding_key])
 
     @property
@@ -71,4 +78,4 @@ class TrajectoryEncoder(TensorDictModule):
         return self.module.context_dim
 
     def fit_normalizer(self, segment: Tensor, mask: Tensor) -> None:
-        self.module.features.normalizer.fit(segment, mask)
+        self.module.body.normalizer.fit(segment, mask)

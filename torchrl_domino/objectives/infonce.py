@@ -14,6 +14,12 @@ from torchrl.objectives.utils import _reduce
 
 from torchrl_domino import keys
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
+from torchrl_domino.objectives.cross_estimators import (
+    PairwiseGaussianCritic,
+    check_cross_estimator,
+    club_terms,
+    floored,
+)
 from torchrl_domino.objectives.functional import info_nce
 
 
@@ -27,12 +33,11 @@ class DecomposedInfoNCELoss(LossModule):
       another history from the same episode; the negatives are ``c_j⁻`` from other episodes.
       Temperature 0.1. Minimising it pushes the heads apart (disentanglement).
 
-    ``cross_floor``: the cross terms estimate mutual informations, which are never negative, but the
-    InfoNCE estimate can be driven far below zero (down to about ``−2/τ``) by making ``c_j⁺`` *less*
-    similar to ``c_i`` than the negatives are — a degenerate optimum that swamps every other term (seen
-    on Pendulum: ``Σ I(c_i; c_j) ≈ −34`` nats while ``Σ I(c_i; T) ≈ 1.3``). With ``cross_floor=0.0``
-    each batch-mean cross estimate is clamped at 0 from below: minimising it then means driving the
-    heads to independence, not beyond. ``None`` keeps the paper's unclamped formula.
+    ``cross_estimator`` picks how ``Σ_{i≠j} I(c_i; c_j)`` is estimated (see
+    :mod:`~torchrl_domino.objectives.cross_estimators`): ``"paper"`` is Eq. 8 unclamped, a lower bound
+    that minimisation drives far below zero (down to about ``−2/τ``) by anti-aligning ``c_j⁺`` with
+    ``c_i``; ``"floor"`` clamps each batch-mean estimate at 0; ``"club"`` is CLUB's upper bound with a
+    learned Gaussian critic, minimal at independence; ``"none"`` drops the cross terms.
 
     With ``num_contexts = 1`` there are no cross terms: the loss is MINO's ``−I_NCE(c; T)``, and the
     ``same_episode``/``other_episodes`` entries are not read.
@@ -43,8 +48,11 @@ class DecomposedInfoNCELoss(LossModule):
     Returns a TensorDict with:
         * ``loss_infonce``: ``−L_NCE`` (batch-reduced with ``reduction``);
         * ``infonce_trajectory``: ``[N]``, each head's ``I_NCE(c_i; T)`` estimate in nats;
-        * ``infonce_cross``: ``[N, N]``, ``I_NCE(c_i; c_j)`` (zero diagonal); ``infonce_cross_sum``;
-        * ``log_k``: ``log K``, the ceiling of each estimate.
+        * ``infonce_cross``: ``[N, N]``, the cross estimates (zero diagonal; InfoNCE, or CLUB's with
+          ``"club"``); ``infonce_cross_sum``;
+        * ``loss_cross_critic`` (``"club"`` only): the NLL of CLUB's critic, which trains the critic
+          alone (sum it with ``loss_infonce``: each reaches only its own parameters);
+        * ``log_k``: ``log K``, the ceiling of each InfoNCE estimate.
     """
 
     @dataclass
@@ -69,10 +77,12 @@ class DecomposedInfoNCELoss(LossModule):
         trajectory_encoder: TrajectoryEncoder,
         trajectory_temperature: float = 0.004,
         context_temperature: float = 0.1,
-        cross_floor: float | None = None,
+        cross_estimator: str = "floor",
         reduction: str = "mean",
+        critic_hidden_size: int = 64,
     ) -> None:
         super().__init__()
+        self.cross_estimator = check_cross_estimator(cross_estimator)
         # An encoder that does not declare its context_dim is checked by its first batch instead.
         context_dim = getattr(context_encoder, "context_dim", trajectory_encoder.context_dim)
         if context_dim != trajectory_encoder.context_dim:
@@ -84,8 +94,13 @@ class DecomposedInfoNCELoss(LossModule):
         self.trajectory_encoder = trajectory_encoder
         self.trajectory_temperature = trajectory_temperature
         self.context_temperature = context_temperature
-        self.cross_floor = cross_floor
         self.reduction = reduction
+        num_contexts = getattr(context_encoder, "num_contexts", None)
+        self.cross_critic = None
+        if cross_estimator == "club" and num_contexts is not None and num_contexts > 1:
+            self.cross_critic = PairwiseGaussianCritic(
+                num_contexts, trajectory_encoder.context_dim, critic_hidden_size
+            )
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -130,18 +145,27 @@ class DecomposedInfoNCELoss(LossModule):
         context = self._encode_context(tensordict, "history")  # [B, N, m]
         trajectory = self.context_trajectory_terms(context, tensordict)  # [B, N]
         num_candidates = tensordict.get(self.tensor_keys.negatives).shape[1] + 1
-        loss = _reduce(-trajectory.sum(-1), self.reduction)
-        if context.shape[1] > 1:
+        per_sample = -trajectory.sum(-1)  # [B]
+        out = {}
+        if context.shape[1] > 1 and self.cross_estimator == "club":
+            if self.cross_critic is None:
+                raise ValueError(
+                    "cross_estimator='club' needs the encoder's num_contexts at construction; give the "
+                    "encoder a num_contexts attribute"
+                )
+            cross, critic_nll = club_terms(self.cross_critic, context)
+            per_sample = per_sample + cross.sum((-2, -1))
+            out["loss_cross_critic"] = _reduce(critic_nll, self.reduction)
+        elif context.shape[1] > 1 and self.cross_estimator != "none":
             cross = self.cross_context_terms(context, tensordict)
-            if self.cross_floor is None:
-                loss = loss + _reduce(cross.sum((-2, -1)), self.reduction)
-            else:
-                loss = loss + cross.mean(0).clamp_min(self.cross_floor).sum()
+            minimised = floored(cross) if self.cross_estimator == "floor" else cross
+            per_sample = per_sample + minimised.sum((-2, -1))
         else:
-            cross = context.new_zeros(context.shape[0], 1, 1)
+            cross = context.new_zeros(context.shape[0], context.shape[1], context.shape[1])
         return TensorDict(
             {
-                "loss_infonce": loss,
+                **out,
+                "loss_infonce": _reduce(per_sample, self.reduction),
                 "infonce_trajectory": trajectory.detach().mean(0),
                 "infonce_cross": cross.detach().mean(0),
                 "infonce_cross_sum": cross.detach().sum((-2, -1)).mean(),

@@ -95,7 +95,7 @@ def build_context_model(
     ensemble_size: int = 1,
     trajectory_temperature: float = 0.004,
     context_temperature: float = 0.1,
-    cross_floor: float | None = None,
+    cross_estimator: str = "floor",
     infonce_weight: float = 1.0,
     encoder_factory: Callable[..., ContextEncoder] | None = None,
     dynamics_factory: Callable[..., ContextualDynamics] | None = None,
@@ -137,9 +137,17 @@ def build_context_model(
     trajectory_encoder = None
     infonce = None
     if preset.use_infonce:
-        trajectory_encoder = TrajectoryEncoder(obs_dim, act_dim, history_len, context_dim)
+        # h_w reads segments as g_φ reads histories: the same architecture (the paper's MLP by default)
+        trajectory_encoder = TrajectoryEncoder(
+            obs_dim,
+            act_dim,
+            history_len,
+            context_dim,
+            architecture=getattr(encoder, "architecture", "mlp"),
+            **getattr(encoder, "set_options", {}),
+        )
         infonce = DecomposedInfoNCELoss(
-            encoder, trajectory_encoder, trajectory_temperature, context_temperature, cross_floor
+            encoder, trajectory_encoder, trajectory_temperature, context_temperature, cross_estimator
         )
     loss = DominoLoss(prediction, infonce, infonce_weight=infonce_weight)
     return ContextModel(preset, encoder, trajectory_encoder, dynamics, loss)

@@ -29,14 +29,18 @@ class ContextModelUpdater:
 
     def __init__(self, model: ContextModel, lr: float) -> None:
         self.model = model
-        encoder_params = [
-            p
-            for module in (model.context_encoder, model.trajectory_encoder)
-            if module is not None
-            for p in module.parameters()
-        ]
+        infonce = model.loss.infonce_loss
+        encoder_modules = (
+            model.context_encoder,
+            model.trajectory_encoder,
+            None if infonce is None else infonce.cross_critic,  # CLUB's critic, on its own loss
+        )
+        encoder_params = [p for module in encoder_modules if module is not None for p in module.parameters()]
         self.encoder_optimizer = torch.optim.Adam(encoder_params, lr=lr) if encoder_params else None
         self.dynamics_optimizer = torch.optim.Adam(model.dynamics.parameters(), lr=lr)
+        self._context_params = (
+            [] if model.context_encoder is None else list(model.context_encoder.parameters())
+        )
 
     @property
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
@@ -44,24 +48,38 @@ class ContextModelUpdater:
         return {name: opt for name, opt in parts.items() if opt is not None}
 
     def step(self, batch: TensorDictBase, where: str = "") -> dict[str, float]:
-        """One update on a :class:`~torchrl_domino.data.ContextBatchSampler` batch; returns the losses.
+        """One update on a :class:`~torchrl_domino.data.ContextBatchSampler` batch; returns the losses,
+        the cross and trajectory estimates, and the norms of the context encoder's gradients from each
+        loss (``grad_norm_infonce``, ``grad_norm_prediction``: how the two pull on g_φ).
 
         Raises :class:`NonFiniteLossError` (naming ``where``) before stepping on a NaN or inf loss.
         """
         loss = self.model.loss
         out: dict[str, float] = {}
         if loss.infonce_loss is not None:
-            infonce = loss.infonce_weight * loss.infonce_loss(batch)["loss_infonce"]
+            terms = loss.infonce_loss(batch)
+            infonce = loss.infonce_weight * terms["loss_infonce"]
             _check_finite("loss_infonce", infonce, where)
+            total = infonce
+            if "loss_cross_critic" in terms:
+                critic = terms["loss_cross_critic"]
+                _check_finite("loss_cross_critic", critic, where)
+                total = total + critic  # reaches the critic only (see DecomposedInfoNCELoss)
+                out["loss_cross_critic"] = float(critic.detach())
             self.encoder_optimizer.zero_grad()
-            infonce.backward()
+            total.backward()
+            out["grad_norm_infonce"] = _grad_norm(self._context_params)
             self.encoder_optimizer.step()
             out["loss_infonce"] = float(infonce.detach())
+            out["infonce_trajectory_sum"] = float(terms["infonce_trajectory"].sum())
+            out["infonce_cross_sum"] = float(terms["infonce_cross_sum"])
         prediction = loss.prediction_weight * loss.prediction_loss(batch)["loss_prediction"]
         _check_finite("loss_prediction", prediction, where)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad()
         prediction.backward()
+        if self._context_params:
+            out["grad_norm_prediction"] = _grad_norm(self._context_params)
         for optimizer in self.optimizers.values():
             optimizer.step()
         out["loss_prediction"] = float(prediction.detach())
@@ -78,3 +96,8 @@ class ContextModelUpdater:
 def _check_finite(name: str, value: Tensor, where: str) -> None:
     if not bool(torch.isfinite(value)):
         raise NonFiniteLossError(f"{name} became {float(value)}{' in ' + where if where else ''}")
+
+
+def _grad_norm(parameters: list[torch.nn.Parameter]) -> float:
+    grads = [p.grad for p in parameters if p.grad is not None]
+    return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads]))) if grads else 0.0

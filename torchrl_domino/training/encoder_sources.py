@@ -17,10 +17,9 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel
-from torchrl_domino.probing import fit_normalizers, replay_buffer_of
 from torchrl_domino.training.checkpoint import CheckpointError, load_checkpoint
 from torchrl_domino.training.collection import (
     check_contrastive_collection,
@@ -29,6 +28,7 @@ from torchrl_domino.training.collection import (
 )
 from torchrl_domino.training.context_updater import ContextModelUpdater
 from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
+from torchrl_domino.training.normalizers import fit_normalizers
 
 
 def build_context_model_from_config(cfg: DictConfig, info: EnvInfo) -> ContextModel:
@@ -86,8 +86,8 @@ class EncoderPretraining:
     Args:
         episodes: random episodes collected (under random train settings).
         epochs: passes over them, ``ceil(steps / batch_size)`` gradient steps each.
-        lr, batch_size, num_negatives, future_len, episodes_per_setting: as in the model-based
-            recipe (the episodes' settings are drawn without replacement).
+        lr, batch_size, num_negatives, future_len, episodes_per_setting, min_history: as in the
+            model-based recipe (the episodes' settings are drawn without replacement).
     """
 
     def __init__(
@@ -99,6 +99,7 @@ class EncoderPretraining:
         num_negatives: int = 15,
         future_len: int = 5,
         episodes_per_setting: int = 1,
+        min_history: int = 0,
     ) -> None:
         check_positive_ints(
             "pretrain.", episodes=episodes, epochs=epochs, episodes_per_setting=episodes_per_setting
@@ -106,6 +107,7 @@ class EncoderPretraining:
         self.episodes, self.epochs, self.lr = episodes, epochs, lr
         self.batch_size, self.num_negatives, self.future_len = batch_size, num_negatives, future_len
         self.episodes_per_setting = episodes_per_setting
+        self.min_history = min_history
 
     def __call__(
         self, model: ContextModel, env_factory: DominoEnvFactory, seed: int = 0, progress: bool = True
@@ -146,6 +148,7 @@ class EncoderPretraining:
             drop_short_trajectories=True,
             generator=torch.Generator().manual_seed(seed + 19),
             contrastive=contrastive,
+            min_history=self.min_history,
         )
         updater = ContextModelUpdater(model, self.lr)
         steps = self.epochs * -(-data.numel() // self.batch_size)

@@ -31,10 +31,9 @@ from tqdm import tqdm
 
 from torchrl_domino import keys
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.data import ContextBatchSampler, positive_other_episode
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.planners import CEMPlanner
-from torchrl_domino.probing import fit_normalizers
 from torchrl_domino.training.checkpoint import (
     load_checkpoint,
     restore_rng_states,
@@ -50,6 +49,7 @@ from torchrl_domino.training.context_updater import ContextModelUpdater, NonFini
 from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
 from torchrl_domino.training.logged_history import log_pending
+from torchrl_domino.training.normalizers import fit_normalizers
 from torchrl_domino.training.report import summarize
 from torchrl_domino.training.run_logger import RunLogger
 
@@ -121,7 +121,10 @@ class ModelBasedTrainer:
             the settings are drawn without replacement (see
             :func:`~torchrl_domino.transforms.draw_schedule`), so an iteration holds
             ``trajectories_per_iteration / episodes_per_setting`` distinct settings (1: the paper's
-            one episode per setting, distinct settings).
+            one episode per setting, distinct settings; 2, the recipes' default: each drawn setting
+            gives I(c; T) positives from another episode from the first iteration on).
+        min_history: the fewest history transitions of a training anchor: 0 trains the encoder on
+            episode starts too, which the planner acts on; ``history_len`` is the paper's rule.
         eval_train_settings: how many train settings to evaluate (spread evenly; ``None``: all).
         eval_test_settings: how many test settings to evaluate (``None``: all).
         prediction_horizon: steps of the multi-step prediction error (H_future).
@@ -146,6 +149,7 @@ class ModelBasedTrainer:
         num_negatives: int = 15,
         future_len: int = 5,
         episodes_per_setting: int = 1,
+        min_history: int = 0,
         eval_train_settings: int | None = 8,
         eval_test_settings: int | None = None,
         prediction_horizon: int = 5,
@@ -204,6 +208,7 @@ class ModelBasedTrainer:
             drop_short_trajectories=True,  # early terminations and the cut at a batch's end
             generator=self.sampler_generator,
             contrastive=contrastive,
+            min_history=min_history,
         )
         self.updater = ContextModelUpdater(context_model, lr)
         self._train_settings = evaluation_settings(info.confounder_space, "train", eval_train_settings)
@@ -315,13 +320,16 @@ class ModelBasedTrainer:
         for _ in tqdm(
             range(steps), desc=f"iter {iteration}: training", disable=not self.progress, leave=False
         ):
+            batch = self.sampler.sample()
             try:
-                losses = self.updater.step(self.sampler.sample(), where=f"iteration {iteration}")
+                losses = self.updater.step(batch, where=f"iteration {iteration}")
             except NonFiniteLossError as error:
                 raise NonFiniteLossError(
                     f"{error}; the run stopped and kept its last good checkpoint "
                     f"({self.counters.iteration} iterations) in {self.run_dir}"
                 ) from None
+            if self.sampler.contrastive:
+                losses["positive_other_episode"] = positive_other_episode(batch)
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + value
         self.counters.gradient_steps += steps

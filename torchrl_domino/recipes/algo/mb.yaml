@@ -9,7 +9,8 @@ batch_size: 128
 lr: 1.0e-4
 num_negatives: 15          # K - 1 negatives of each InfoNCE term
 future_len: 5              # H_future: steps of the prediction loss
-episodes_per_setting: 1    # episodes per drawn setting; settings are drawn without replacement
+episodes_per_setting: 2    # episodes per drawn setting (drawn without replacement): same-setting positives
+min_history: 0             # anchors from an episode's first step on (masked histories); 10: the paper's rule
 eval_train_settings: 8     # train settings evaluated, spread evenly (null: all)
 eval_test_settings: null   # test settings evaluated (null: all of them)
 prediction_horizon: 5      # steps of the multi-step prediction error

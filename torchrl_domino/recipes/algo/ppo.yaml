@@ -32,4 +32,5 @@ pretrain:
   batch_size: 128
   num_negatives: 15
   future_len: 5
-  episodes_per_setting: 1  # settings drawn without replacement, so InfoNCE has negatives
+  episodes_per_setting: 2  # settings drawn without replacement, two episodes each: positives, negatives
+  min_history: 0           # anchors from an episode's first step on, as the policy sees them

@@ -9,6 +9,7 @@ algo:
   batch_size: 16
   lr: 1.0e-3
   num_negatives: 3
+  episodes_per_setting: 1  # two trajectories per iteration: two settings, one episode each
   eval_train_settings: 1
   eval_test_settings: 2
   prediction_horizon: 3

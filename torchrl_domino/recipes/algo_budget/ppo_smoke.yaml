@@ -15,3 +15,4 @@ pretrain:
   epochs: 1
   batch_size: 16
   num_negatives: 3
+  episodes_per_setting: 1

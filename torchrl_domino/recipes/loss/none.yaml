@@ -5,5 +5,5 @@ _partial_: true
 preset: none
 trajectory_temperature: 0.004   # tau of I(c_i; T) (App. D.3)
 context_temperature: 0.1        # tau of I(c_i; c_j) (App. D.3)
-cross_floor: null               # null: the paper's Eq. 6; 0.0 clamps each cross estimate at 0 (docs/results.md)
+cross_estimator: floor          # paper (Eq. 8 as written), floor (each estimate clamped at 0), club, none
 infonce_weight: 1.0

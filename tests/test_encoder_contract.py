@@ -42,7 +42,7 @@ def test_a_user_encoder_in_a_plain_script():
     sampler = ContextBatchSampler(buffer, num_negatives=3, batch_size=16)
     before = [p.clone() for p in model.context_encoder.parameters()]
     losses = ContextModelUpdater(model, lr=1e-3).step(sampler.sample())
-    assert set(losses) == {"loss_infonce", "loss_prediction"}
+    assert {"loss_infonce", "loss_prediction", "grad_norm_infonce", "grad_norm_prediction"} <= set(losses)
     assert all(not torch.equal(b, p) for b, p in zip(before, model.context_encoder.parameters(), strict=True))
 
     info = env_info(PENDULUM)
@@ -77,3 +77,26 @@ def test_a_user_encoder_in_a_recipe(recipe, tmp_path):
     assert len(results) == 3 and all(torch.isfinite(torch.tensor(r.episode_return)) for r in results)
     encoder = trainer.model.context_encoder if recipe.startswith("mb") else trainer.encoder
     assert isinstance(encoder, GRUContextEncoder)
+
+
+def test_the_oracle_reads_the_true_confounders_scaled_to_the_train_range():
+    from torchrl_domino.modules import OracleContextEncoder
+
+    oracle = OracleContextEncoder(3, 1, env_id=PENDULUM)
+    train = torch.tensor([[0.75, 0.75], [1.25, 1.25], [1.0, 1.0]])  # Pendulum's train ranges' ends
+    context = oracle(TensorDict({"confounders": train}, batch_size=[3]))["context"]
+    assert torch.allclose(context, torch.tensor([[[-1.0, -1.0]], [[1.0, 1.0]], [[0.0, 0.0]]]))
+    assert (oracle.num_contexts, oracle.context_dim) == (1, 2) and not list(oracle.parameters())
+    with pytest.raises(ValueError, match="preset 'oracle' reads the true confounders"):
+        build_context_model("oracle", 3, 1, 2)
+
+
+@pytest.mark.parametrize("recipe", ["mb_oracle", "ppo_oracle"])
+def test_the_oracle_recipes_run(recipe, tmp_path):
+    cfg = compose_config([f"recipe={recipe}", "budget=smoke", "logger=none", "progress=false"])
+    torch.manual_seed(0)
+    trainer = build_trainer(cfg, tmp_path)
+    results = trainer.train()
+    assert len(results) == 3
+    if recipe.startswith("mb"):  # the dynamics read the true confounders: [-1, 1] over the train range
+        assert trainer.model.dynamics.context_size == 2 and trainer.model.context_encoder.context_dim == 2

@@ -100,7 +100,10 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
 @pytest.mark.parametrize(
     ("overrides", "expected"),
     [
-        (["loss=dominoo"], "loss=dominoo is not an option; choose one of cadm, domino, mino, none, tmcl"),
+        (
+            ["loss=dominoo"],
+            "loss=dominoo is not an option; choose one of cadm, domino, mino, none, oracle, tmcl",
+        ),
         (["env=mujoco"], "env=mujoco is not an option; choose one of ant_m_d,"),
         (["algo.epoch=3"], "unknown config key 'algo.epoch'; the keys at 'algo' are: "),
         (["algo.epochs=many"], "algo.epochs='many' has type str; expected int (the recipe's value is 50)"),
@@ -199,6 +202,8 @@ def test_every_recipe_composes_with_every_env():
                 assert cfg.algo.total_frames == frames  # App. D.2, through the resolver
                 assert (cfg.algo.rollout_len, cfg.algo.epochs, cfg.algo.minibatches) == (200, 8, 4)
                 assert cfg.encoder.get("source", "pretrain") == ("none" if method == "none" else "pretrain")
+            if method == "oracle":
+                assert cfg.encoder._target_.endswith("OracleContextEncoder")
 
 
 def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):

@@ -3,8 +3,14 @@
 from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet, transition_dim
 from torchrl_domino.modules.context_policy import ContextConditionedMLP, make_actor, make_critic
 from torchrl_domino.modules.dynamics import CONTEXT_MODES, ContextualDynamics, ContextualDynamicsNet
-from torchrl_domino.modules.encoder_contract import context_shape, fit_encoder_normalizer
+from torchrl_domino.modules.encoder_contract import (
+    context_shape,
+    encode_context,
+    fit_encoder_normalizer,
+    reads_history,
+)
 from torchrl_domino.modules.normalizer import Normalizer
+from torchrl_domino.modules.oracle_encoder import OracleContextEncoder
 from torchrl_domino.modules.trajectory_encoder import TrajectoryEncoder, TrajectoryEncoderNet
 
 __all__ = [
@@ -15,11 +21,14 @@ __all__ = [
     "ContextualDynamics",
     "ContextualDynamicsNet",
     "Normalizer",
+    "OracleContextEncoder",
     "TrajectoryEncoder",
     "TrajectoryEncoderNet",
     "context_shape",
+    "encode_context",
     "fit_encoder_normalizer",
     "make_actor",
     "make_critic",
+    "reads_history",
     "transition_dim",
 ]

@@ -16,12 +16,19 @@ Optional, used when present:
 * ``history_len`` (H): otherwise the caller's (the recipe's ``encoder.history_len``);
 * ``fit_normalizer(history, mask)``: called on the training data before each training phase, as
   ``ContextEncoder`` fits its input statistics; an encoder without one gets no call.
+
+An encoder whose ``in_keys`` are not ``history``/``history_mask`` (the oracle reads ``confounders``) is
+called on the tensordict instead of through ``.module(history, mask)``: :func:`encode_context`.
 """
 
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torch import Tensor, nn
+
+from torchrl_domino import keys
 
 
 def context_shape(encoder: nn.Module, history_len: int, transition_dim: int) -> tuple[int, int]:
@@ -51,3 +58,22 @@ def fit_encoder_normalizer(encoder: nn.Module | None, history: Tensor, mask: Ten
     fit = getattr(encoder, "fit_normalizer", None)
     if callable(fit):
         fit(history, mask)
+
+
+def reads_history(encoder: nn.Module) -> bool:
+    """Whether ``encoder`` takes ``(history, mask)`` (its in_keys are the default history keys)."""
+    return list(getattr(encoder, "in_keys", []))[:2] == [keys.HISTORY, keys.HISTORY_MASK]
+
+
+def encode_context(
+    encoder: nn.Module,
+    tensordict: TensorDictBase,
+    history_key: NestedKey = keys.HISTORY,
+    mask_key: NestedKey = keys.HISTORY_MASK,
+) -> Tensor:
+    """The context ``[*, N, m]`` of ``tensordict``: ``encoder.module(history, mask)`` at the given keys
+    for a history encoder, else the encoder called on its own ``in_keys`` (e.g. the oracle's
+    ``confounders``)."""
+    if reads_history(encoder):
+        return encoder.module(tensordict.get(history_key), tensordict.get(mask_key))
+    return encoder(tensordict.select(*encoder.in_keys)).get(encoder.out_keys[0])

@@ -12,7 +12,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import _reduce
 
 from torchrl_domino import keys
-from torchrl_domino.modules import ContextEncoder, ContextualDynamics
+from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.objectives.functional import gaussian_nll
 
 
@@ -67,9 +67,8 @@ class PredictionLoss(LossModule):
         """``c_t`` ``[B, N, m]`` from the history before the window, or None without context."""
         if self.context_encoder is None:
             return None
-        history = tensordict.get(self.tensor_keys.history)
-        mask = tensordict.get(self.tensor_keys.history_mask)
-        return self.context_encoder.module(history, mask)
+        keys_ = self.tensor_keys
+        return encode_context(self.context_encoder, tensordict, keys_.history, keys_.history_mask)
 
     def window_nll(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor, Tensor]:
         """Per-window NLL ``[B, E, K]``, and the predicted means ``[B, F, E, K, o]`` and targets."""

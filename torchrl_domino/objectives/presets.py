@@ -8,7 +8,11 @@ mino       1 (entangled)   input        3      yes              I(c; T) only
 tmcl       1 (entangled)   heads        3      yes              no
 cadm       1 (entangled)   input        1      no               no
 none       0 (no context)  —            1      no               no  (PETS-like)
+oracle     1 (true u)      input        3      yes              no  (the ceiling)
 =========  ==============  ===========  =====  ===============  ========
+
+``oracle`` takes its encoder from ``encoder_factory`` (an
+:class:`~torchrl_domino.modules.OracleContextEncoder`, which reads the true confounders).
 
 DOMINO's context enters the prediction network's input, as Appendix D.1 says ("the input is given as a
 concatenation of state, action, and context vector"), on top of T-MCL's three multiple-choice heads
@@ -59,6 +63,7 @@ PRESETS: dict[str, ContextPreset] = {
         ContextPreset("tmcl", 1, "heads", 3, True, False),
         ContextPreset("cadm", 1, "input", 1, False, False),
         ContextPreset("none", 0, "none", 1, False, False),
+        ContextPreset("oracle", 1, "input", 3, True, False),
     )
 }
 
@@ -111,6 +116,11 @@ def build_context_model(
     """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)
+    if encoder_factory is None and preset.name == "oracle":
+        raise ValueError(
+            "preset 'oracle' reads the true confounders: pass "
+            "encoder_factory=partial(OracleContextEncoder, env_id=<the env id>)"
+        )
     if encoder_factory is None:
         encoder_factory = partial(ContextEncoder, history_len=history_len, context_dim=context_dim)
     if dynamics_factory is None:

@@ -24,7 +24,7 @@ from torch import Tensor
 
 from torchrl_domino import keys
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.modules import ContextEncoder, ContextualDynamics
+from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.modules.folded_dynamics import FoldedDynamics
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -302,7 +302,7 @@ class CEMPlanner(TensorDictModuleBase):
         mask = tensordict.get(self.mask_key).reshape(-1, history.shape[-2])
         context = tensordict.get(self.context_key, None)
         if context is None and self.context_encoder is not None:
-            context = self.context_encoder.module(history, mask)
+            context = encode_context(self.context_encoder, tensordict, self.history_key, self.mask_key)
         if context is not None:
             context = context.reshape(-1, *context.shape[-2:])
         heads = self.select_heads(history, mask, context) if self.adaptive else None

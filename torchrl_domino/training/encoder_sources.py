@@ -117,6 +117,8 @@ class EncoderPretraining:
             raise ValueError(
                 f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO"
             )
+        if not any(p.requires_grad for p in model.context_encoder.parameters()):
+            return {}  # nothing to learn (the oracle): PPO reads the encoder as it is
         contrastive = model.loss.infonce_loss is not None
         if contrastive:
             check_contrastive_collection("pretrain.episodes", self.episodes, self.episodes_per_setting)

@@ -17,7 +17,7 @@ from torchrl.envs import EnvBase
 from tqdm import tqdm
 
 from torchrl_domino import keys
-from torchrl_domino.modules import ContextEncoder
+from torchrl_domino.modules import ContextEncoder, encode_context
 
 HeadSelector = Callable[[Tensor, Tensor, Tensor | None], Tensor]
 
@@ -73,7 +73,7 @@ def prediction_errors(
     next_obs = rollout["next", keys.OBSERVATION]
     history, mask = rollout[keys.HISTORY], rollout[keys.HISTORY_MASK]
     batch, steps = obs.shape[:2]
-    context = context_encoder.module(history, mask) if context_encoder is not None else None
+    context = encode_context(context_encoder, rollout) if context_encoder is not None else None
     heads = None
     if head_selector is not None:
         flat_context = context.flatten(0, 1) if context is not None else None

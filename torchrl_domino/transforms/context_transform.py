@@ -37,8 +37,11 @@ class ContextTransform(Transform):
         return self._call(tensordict)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        history_len, transition_dim = observation_spec[self.in_keys[0]].shape[-2:]
-        num_contexts, context_dim = context_shape(self.encoder, history_len, transition_dim)
+        num_contexts = getattr(self.encoder, "num_contexts", None)
+        context_dim = getattr(self.encoder, "context_dim", None)
+        if num_contexts is None or context_dim is None:  # a history encoder of the contract
+            history_len, transition_dim = observation_spec[self.in_keys[0]].shape[-2:]
+            num_contexts, context_dim = context_shape(self.encoder, history_len, transition_dim)
         shape = (*observation_spec.shape, num_contexts, context_dim)
         device = observation_spec.device
         observation_spec[self.out_keys[0]] = Unbounded(shape=shape, dtype=torch.float32, device=device)

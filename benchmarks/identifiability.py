@@ -1,0 +1,434 @@
+"""What does each method's context know about the confounders, and what is it worth on unseen settings?
+
+For each env and method: train the preset's encoder and dynamics on random-action episodes of *train*
+settings with ContextModelUpdater (Algorithm 1's update, what the recipes run), then measure on
+held-out episodes:
+
+* **probe R²** from the context to each confounder: a ridge probe and a small MLP probe, fitted on the
+  training episodes' contexts, scored on held-out episodes of train settings and on episodes of *test*
+  settings (extrapolation, the point of the paper). A crippled leg or joint gets a classifier's accuracy
+  instead (train settings only: its test values are classes never seen in training);
+* for N ≥ 2 heads, the **per-head × confounder ridge R² matrix** and a **disentanglement score**: per
+  confounder, the gap between its best and its second-best head;
+* **test-setting prediction MSE** of the trained dynamics, 1-step and 5-step (open loop, real actions,
+  c_t fixed), with the first H steps of an episode (masked histories) reported apart.
+
+Methods: ``domino`` (the preset's defaults), ``domino_paper`` (``cross_estimator=paper``, Eq. 8 as
+written), ``mino``, ``tmcl``, ``cadm``, ``oracle`` (the true confounders), ``none`` (no context),
+``untrained`` (DOMINO's encoder before training) and ``supervised`` (the same encoder architecture
+trained on the true confounders, the reference its unsupervised figures sit under). ``--encoders mlp
+set`` runs every learned method with the paper's flat encoder and with the set encoder.
+
+Each finished (env, method, encoder, steps, seed) writes ``results/identifiability/<env>/<method>-
+<encoder>-<steps>/seed<k>.json``; a rerun skips what exists, so a sweep resumes anywhere, and
+``--report`` prints the tables from the committed files alone. The run ends with two lines over every
+env of the run (continuous confounders only), for the default ``domino``:
+
+* ``min_r2_train=``: the lowest best-probe R² over the confounders, on held-out train-setting episodes;
+* ``min_gap_closed=``: the smallest fraction of the none → oracle gap in test 5-step MSE it closes.
+
+    python benchmarks/identifiability.py --quick                       # minutes: a check, not a result
+    python benchmarks/identifiability.py                               # 4 envs x 9 methods, hours
+    python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 4000
+    python benchmarks/identifiability.py --report                      # tables from results/ only
+
+Data (default): 120 train-setting episodes of 100 steps, two per drawn setting; 40 held-out episodes
+of train settings and 40 of test settings. ``--quick``: 40 / 16 / 16 episodes of 60 steps, 200 steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor, nn
+
+import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino import keys
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
+from torchrl_domino.modules import ContextEncoder, OracleContextEncoder, encode_context
+from torchrl_domino.objectives import ContextModel, build_context_model
+from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.probing import collect_random_episodes, ridge_r2, train_context_model
+from torchrl_domino.training import fit_normalizers
+from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.envs import env_info
+from torchrl_domino.training.evaluation import prediction_errors
+from torchrl_domino.transforms import rebuild_history
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "identifiability"
+DEFAULT_ENVS = ("pendulum_m_l", "cartpole_swingup_f_l", "halfcheetah_m_d", "crippled_halfcheetah_m_d")
+METHODS = ("domino", "domino_paper", "mino", "tmcl", "cadm", "oracle", "none", "untrained", "supervised")
+CATEGORICAL = ("crippled_leg", "crippled_joint")
+HISTORY_LEN, HORIZON = 10, 5
+
+
+@dataclass(frozen=True)
+class Budget:
+    train_episodes: int
+    eval_episodes: int
+    episode_len: int
+
+
+def env_id_of(recipe_env: str) -> str:
+    return compose_config([f"env={recipe_env}", "logger=none"]).env.env_id
+
+
+# ------------------------------------------------------------------ data
+
+
+def collect(env_id: str, budget: Budget, seed: int) -> dict[str, TensorDictBase]:
+    """Train episodes (two per drawn setting), held-out train-setting and test-setting episodes."""
+    return {
+        "train": collect_random_episodes(
+            env_id, budget.train_episodes, budget.episode_len, seed=seed, episodes_per_setting=2
+        ),
+        "held_out": collect_random_episodes(env_id, budget.eval_episodes, budget.episode_len, seed=seed + 1),
+        "test": collect_random_episodes(
+            env_id, budget.eval_episodes, budget.episode_len, split="test", seed=seed + 2
+        ),
+    }
+
+
+def with_history(data: TensorDictBase) -> TensorDictBase:
+    history, mask = rebuild_history(data, HISTORY_LEN)
+    return data.clone(False).set(keys.HISTORY, history).set(keys.HISTORY_MASK, mask)
+
+
+# ------------------------------------------------------------------ models
+
+
+def build(method: str, encoder: str, env_id: str) -> ContextModel:
+    info = env_info(env_id)
+    names = info.confounder_space.names
+    preset = {"domino_paper": "domino", "untrained": "domino", "supervised": "cadm"}.get(method, method)
+    kwargs = {"cross_estimator": "paper"} if method == "domino_paper" else {}
+    factory = partial(ContextEncoder, history_len=HISTORY_LEN, context_dim=10, architecture=encoder)
+    if method == "oracle":
+        factory = partial(OracleContextEncoder, env_id=env_id)
+    if method == "supervised":  # one context vector holding the predicted (standardised) confounders
+        factory = partial(
+            ContextEncoder, history_len=HISTORY_LEN, context_dim=len(names), architecture=encoder
+        )
+    return build_context_model(
+        preset, info.obs_dim, info.act_dim, len(names), HISTORY_LEN, encoder_factory=factory, **kwargs
+    )
+
+
+def train(method: str, model: ContextModel, data: TensorDictBase, steps: int, seed: int) -> dict[str, float]:
+    fit_normalizers(model, data, HISTORY_LEN)
+    if method == "untrained":
+        return {}
+    if method == "supervised":
+        return train_supervised(model, data, steps, seed)
+    sampler = ContextBatchSampler(
+        replay_buffer_of(data),
+        history_len=HISTORY_LEN,
+        num_negatives=15,
+        batch_size=128,
+        drop_short_trajectories=True,
+        contrastive=model.loss.infonce_loss is not None,
+        generator=torch.Generator().manual_seed(seed),
+    )
+    return train_context_model(model, sampler, steps, progress=False)
+
+
+def train_supervised(model: ContextModel, data: TensorDictBase, steps: int, seed: int) -> dict[str, float]:
+    """The encoder alone, its context regressed on the standardised true confounders (the reference)."""
+    full = with_history(data)
+    target = full[keys.CONFOUNDERS].float()
+    mean, std = target.mean(0), target.std(0).clamp_min(1e-6)
+    encoder = model.context_encoder
+    optimizer = torch.optim.Adam(encoder.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(seed)
+    loss = torch.zeros(())
+    for _ in range(steps):
+        rows = torch.randint(0, full.shape[0], (128,), generator=generator)
+        predicted = encoder.module(full[keys.HISTORY][rows], full[keys.HISTORY_MASK][rows]).flatten(1)
+        loss = (predicted - (target[rows] - mean) / std).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return {"loss_supervised": float(loss.detach())}
+
+
+# ------------------------------------------------------------------ measurements
+
+
+@torch.no_grad()
+def contexts(model: ContextModel, data: TensorDictBase, stride: int = 5) -> tuple[Tensor, Tensor]:
+    """Contexts ``[M, N, m]`` of full histories every ``stride`` steps and their confounders ``[M, n]``."""
+    full = with_history(data)
+    chosen = full[keys.HISTORY_MASK].all(-1) & (torch.arange(full.shape[0]) % stride == 0)
+    rows = full[chosen]
+    return encode_context(model.context_encoder, rows).float(), rows[keys.CONFOUNDERS].float()
+
+
+def mlp_probe(train_x: Tensor, train_y: Tensor, test_x: Tensor, categorical: bool, seed: int = 0) -> Tensor:
+    """A 64-64 MLP on standardised features: predicted targets (regression) or classes."""
+    torch.manual_seed(seed)
+    mean, std = train_x.mean(0), train_x.std(0).clamp_min(1e-6)
+    train_x, test_x = (train_x - mean) / std, (test_x - mean) / std
+    if categorical:
+        classes, labels = train_y.unique(return_inverse=True)
+        out = classes.numel()
+    else:
+        y_mean, y_std = train_y.mean(), train_y.std().clamp_min(1e-6)
+        labels, out = (train_y - y_mean) / y_std, 1
+    net = nn.Sequential(
+        nn.Linear(train_x.shape[1], 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, out)
+    )
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
+    for _ in range(400):
+        prediction = net(train_x)
+        if categorical:
+            loss = nn.functional.cross_entropy(prediction, labels)
+        else:
+            loss = (prediction.squeeze(-1) - labels).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        prediction = net(test_x)
+    return classes[prediction.argmax(-1)] if categorical else prediction.squeeze(-1) * y_std + y_mean
+
+
+def r2(predicted: Tensor, target: Tensor) -> float:
+    return float(
+        1 - (predicted - target).pow(2).sum() / (target - target.mean()).pow(2).sum().clamp_min(1e-12)
+    )
+
+
+def probe_scores(model: ContextModel, data: dict[str, TensorDictBase], names: tuple[str, ...]) -> dict:
+    """Ridge and MLP probe scores per confounder, on held-out train-setting and on test-setting episodes,
+    and the per-head ridge matrix (held-out train settings)."""
+    train_c, train_y = contexts(model, data["train"])
+    scores: dict = {"ridge": {}, "mlp": {}, "accuracy": {}}
+    for split in ("held_out", "test"):
+        test_c, test_y = contexts(model, data[split])
+        ridge = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y)
+        for i, name in enumerate(names):
+            if name in CATEGORICAL:
+                if split == "held_out":
+                    classes = mlp_probe(train_c.flatten(1), train_y[:, i], test_c.flatten(1), True)
+                    scores["accuracy"][name] = float((classes == test_y[:, i]).float().mean())
+                continue
+            scores["ridge"].setdefault(name, {})[split] = float(ridge[i])
+            predicted = mlp_probe(train_c.flatten(1), train_y[:, i], test_c.flatten(1), False)
+            scores["mlp"].setdefault(name, {})[split] = r2(predicted, test_y[:, i])
+        if split == "held_out" and train_c.shape[1] > 1:
+            matrix = [
+                [float(v) for v in ridge_r2(train_c[:, h], train_y, test_c[:, h], test_y)]
+                for h in range(train_c.shape[1])
+            ]
+            scores["per_head"] = matrix
+            scores["disentanglement"] = {
+                name: (lambda col: col[0] - col[1])(sorted((row[i] for row in matrix), reverse=True))
+                for i, name in enumerate(names)
+                if name not in CATEGORICAL
+            }
+    return scores
+
+
+@torch.no_grad()
+def test_prediction_errors(model: ContextModel, env_id: str, data: TensorDictBase, episode_len: int) -> dict:
+    """1- and 5-step MSE on test-setting episodes, for steps t < H (masked histories) and t ≥ H."""
+    info = env_info(env_id)
+    rollout = with_history(data).reshape(-1, episode_len)
+    planner = CEMPlanner(  # only for its adaptive head selection, as the recipes evaluate
+        model.dynamics,
+        info.reward_fn,
+        torch.tensor(info.action_low),
+        torch.tensor(info.action_high),
+        context_encoder=model.context_encoder,
+        generator=torch.Generator().manual_seed(0),
+    )
+    selector = planner.select_heads if model.dynamics.num_heads > 1 else None
+    time_index = torch.arange(episode_len).expand(rollout.shape)
+    out = {}
+    for part, one_step_valid, multi_valid in (
+        ("start", time_index < HISTORY_LEN, time_index < HISTORY_LEN + HORIZON - 1),
+        ("rest", time_index >= HISTORY_LEN, time_index >= HISTORY_LEN + HORIZON - 1),
+    ):
+        one, _ = prediction_errors(
+            model.dynamics, model.context_encoder, rollout, one_step_valid, HORIZON, selector
+        )
+        _, multi = prediction_errors(
+            model.dynamics, model.context_encoder, rollout, multi_valid, HORIZON, selector
+        )
+        out[part] = {"one_step_mse": float(one.mean()), "multi_step_mse": float(multi.mean())}
+    return out
+
+
+# ------------------------------------------------------------------ one run, the sweep, the report
+
+
+def run_one(env: str, method: str, encoder: str, steps: int, seed: int, budget: Budget, data: dict) -> dict:
+    env_id = env_id_of(env)
+    names = env_info(env_id).confounder_space.names
+    torch.manual_seed(seed)
+    start = time.perf_counter()
+    model = build(method, encoder, env_id)
+    last = train(method, model, data["train"], steps, seed)
+    result = {
+        "env": env,
+        "method": method,
+        "encoder": "oracle" if method == "oracle" else ("none" if method == "none" else encoder),
+        "steps": steps,
+        "seed": seed,
+        "budget": budget.__dict__,
+        "last_losses": last,
+    }
+    if method not in ("untrained", "supervised"):  # their dynamics are not trained
+        result["prediction"] = test_prediction_errors(model, env_id, data["test"], budget.episode_len)
+    if model.context_encoder is not None:
+        result["probes"] = probe_scores(model, data, names)
+    result["seconds"] = time.perf_counter() - start
+    return result
+
+
+def result_path(root: Path, env: str, method: str, encoder: str, steps: int, seed: int) -> Path:
+    return root / env / f"{method}-{encoder}-{steps}" / f"seed{seed}.json"
+
+
+def planned_runs(args) -> list[tuple[str, str, str, int, int]]:
+    runs = []
+    for env in args.envs:
+        for seed in args.seeds:
+            for method in args.methods:
+                encoders = ["-"] if method in ("oracle", "none") else args.encoders
+                for encoder in encoders:
+                    for steps in [0] if method in ("untrained",) else args.steps:
+                        runs.append((env, method, encoder, steps, seed))
+    return runs
+
+
+def best_r2(result: dict, name: str, split: str) -> float:
+    probes = result.get("probes", {})
+    values = [probes.get(kind, {}).get(name, {}).get(split, -math.inf) for kind in ("ridge", "mlp")]
+    return max(values)
+
+
+def report(results: list[dict]) -> list[str]:
+    """The tables (markdown) and the two summary lines, from finished runs."""
+    lines = []
+    for env in dict.fromkeys(r["env"] for r in results):
+        rows = [r for r in results if r["env"] == env]
+        names = env_info(env_id_of(env)).confounder_space.names
+        lines += [f"\n### {env}", ""]
+        header = ["method", "encoder", "steps", "seeds"]
+        header += [f"{n} R² train / test" for n in names if n not in CATEGORICAL]
+        header += [f"{n} accuracy" for n in names if n in CATEGORICAL]
+        header += ["test 1-step (t<H / t≥H)", "test 5-step (t<H / t≥H)"]
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        groups: dict[tuple, list[dict]] = {}
+        for r in rows:
+            groups.setdefault((r["method"], r["encoder"], r["steps"]), []).append(r)
+        for (method, encoder, steps), runs in groups.items():
+            cells = [method, encoder, str(steps), str(len(runs))]
+            for name in names:
+                if name in CATEGORICAL:
+                    values = [r.get("probes", {}).get("accuracy", {}).get(name, math.nan) for r in runs]
+                    cells.append(f"{sum(values) / len(values):.2f}")
+                else:
+                    train_r2 = sum(best_r2(r, name, "held_out") for r in runs) / len(runs)
+                    test_r2 = sum(best_r2(r, name, "test") for r in runs) / len(runs)
+                    cells.append("—" if "probes" not in runs[0] else f"{train_r2:.2f} / {test_r2:.2f}")
+            for metric in ("one_step_mse", "multi_step_mse"):
+                if "prediction" not in runs[0]:
+                    cells.append("—")
+                    continue
+                start = sum(r["prediction"]["start"][metric] for r in runs) / len(runs)
+                rest = sum(r["prediction"]["rest"][metric] for r in runs) / len(runs)
+                cells.append(f"{start:.4g} / {rest:.4g}")
+            lines.append("| " + " | ".join(cells) + " |")
+        matrices = [r for r in rows if "per_head" in r.get("probes", {}) and r["method"].startswith("domino")]
+        for r in matrices:
+            lines.append(
+                f"\nper-head ridge R² ({r['method']}, {r['encoder']}, {r['steps']} steps, seed {r['seed']}; "
+                f"rows: heads, columns: {', '.join(names)}): "
+                + "; ".join(" ".join(f"{v:.2f}" for v in row) for row in r["probes"]["per_head"])
+                + f"; disentanglement {r['probes']['disentanglement']}"
+            )
+    lines += summary_lines(results)
+    return lines
+
+
+def summary_lines(results: list[dict]) -> list[str]:
+    """``min_r2_train=`` and ``min_gap_closed=`` for the default domino (its longest training, the
+    first encoder listed), over every env of the results."""
+    min_r2, min_gap = math.inf, math.inf
+    for env in dict.fromkeys(r["env"] for r in results):
+        rows = [r for r in results if r["env"] == env]
+        domino = [r for r in rows if r["method"] == "domino"]
+        if not domino:
+            continue
+        longest = max(r["steps"] for r in domino)
+        encoder = domino[0]["encoder"]
+        domino = [r for r in domino if r["steps"] == longest and r["encoder"] == encoder]
+        names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
+        for name in names:
+            min_r2 = min(min_r2, sum(best_r2(r, name, "held_out") for r in domino) / len(domino))
+
+        def multi(method: str, rows=rows) -> float | None:
+            chosen = [r["prediction"]["rest"]["multi_step_mse"] for r in rows if r["method"] == method]
+            return sum(chosen) / len(chosen) if chosen else None
+
+        none, oracle = multi("none"), multi("oracle")
+        mine = sum(r["prediction"]["rest"]["multi_step_mse"] for r in domino) / len(domino)
+        if none is not None and oracle is not None and none > oracle:
+            min_gap = min(min_gap, (none - mine) / (none - oracle))
+    return [f"\nmin_r2_train={min_r2:.3f}", f"min_gap_closed={min_gap:.3f}"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS), help="recipe env names")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--encoders", nargs="+", default=["set", "mlp"], choices=["mlp", "set"])
+    parser.add_argument("--steps", nargs="+", type=int, default=[1000, 4000], help="training budgets")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--quick", action="store_true", help="small data, 200 steps: checks that it runs")
+    parser.add_argument("--report", action="store_true", help="only print the tables of results/")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="where the per-run JSON files go")
+    args = parser.parse_args()
+    root = args.results
+    for env in args.envs:
+        env_id_of(env)  # a bad env name fails here, with the list of names, before any work
+    budget = Budget(40, 16, 60) if args.quick else Budget(120, 40, 100)
+    if args.quick:  # kept apart: a check that it runs, never a result
+        args.steps = [200]
+        root = root / "quick"
+    if not args.report:
+        data_cache: dict[tuple[str, int], dict] = {}
+        for env, method, encoder, steps, seed in planned_runs(args):
+            path = result_path(root, env, method, encoder, steps, seed)
+            if path.is_file():
+                continue
+            if (env, seed) not in data_cache:
+                data_cache = {(env, seed): collect(env_id_of(env), budget, seed)}
+            result = run_one(env, method, encoder, steps, seed, budget, data_cache[(env, seed)])
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(result, indent=1))
+            print(
+                f"{env} {method} {encoder} {steps} steps seed {seed}: {result['seconds']:.0f} s", flush=True
+            )
+    wanted = {tuple(run) for run in planned_runs(args)}
+    results = []
+    for env, method, encoder, steps, seed in sorted(wanted):
+        path = result_path(root, env, method, encoder, steps, seed)
+        if path.is_file():
+            results.append(json.loads(path.read_text()))
+    print("\n".join(report(results)))
+
+
+if __name__ == "__main__":
+    main()

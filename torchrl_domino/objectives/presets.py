@@ -102,6 +102,7 @@ def build_context_model(
     context_temperature: float = 0.1,
     cross_estimator: str = "floor",
     infonce_weight: float = 1.0,
+    prediction_weight: float = 1.0,
     encoder_factory: Callable[..., ContextEncoder] | None = None,
     dynamics_factory: Callable[..., ContextualDynamics] | None = None,
 ) -> ContextModel:
@@ -159,5 +160,5 @@ def build_context_model(
         infonce = DecomposedInfoNCELoss(
             encoder, trajectory_encoder, trajectory_temperature, context_temperature, cross_estimator
         )
-    loss = DominoLoss(prediction, infonce, infonce_weight=infonce_weight)
+    loss = DominoLoss(prediction, infonce, prediction_weight=prediction_weight, infonce_weight=infonce_weight)
     return ContextModel(preset, encoder, trajectory_encoder, dynamics, loss)

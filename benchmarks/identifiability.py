@@ -14,10 +14,11 @@ held-out episodes:
   c_t fixed), with the first H steps of an episode (masked histories) reported apart.
 
 Methods: ``domino`` (the preset's defaults), ``domino_paper`` (``cross_estimator=paper``, Eq. 8 as
-written), ``mino``, ``tmcl``, ``cadm``, ``oracle`` (the true confounders), ``none`` (no context),
-``untrained`` (DOMINO's encoder before training) and ``supervised`` (the same encoder architecture
-trained on the true confounders, the reference its unsupervised figures sit under). ``--encoders mlp
-set`` runs every learned method with the paper's flat encoder and with the set encoder.
+written), ``domino_club`` (``cross_estimator=club``), ``mino``, ``tmcl``, ``cadm``, ``oracle`` (the true
+confounders), ``none`` (no context), ``untrained`` (DOMINO's encoder before training) and
+``supervised`` (the same encoder architecture trained on the true confounders, the reference its
+unsupervised figures sit under). ``--encoders mlp set`` runs every learned method with the paper's flat
+encoder and with the set encoder.
 
 Each finished (env, method, encoder, steps, seed) writes ``results/identifiability/<env>/<method>-
 <encoder>-<steps>/seed<k>.json``; a rerun skips what exists, so a sweep resumes anywhere, and
@@ -66,7 +67,18 @@ from torchrl_domino.transforms import rebuild_history
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "identifiability"
 DEFAULT_ENVS = ("pendulum_m_l", "cartpole_swingup_f_l", "halfcheetah_m_d", "crippled_halfcheetah_m_d")
-METHODS = ("domino", "domino_paper", "mino", "tmcl", "cadm", "oracle", "none", "untrained", "supervised")
+METHODS = (
+    "domino",
+    "domino_paper",
+    "domino_club",
+    "mino",
+    "tmcl",
+    "cadm",
+    "oracle",
+    "none",
+    "untrained",
+    "supervised",
+)
 CATEGORICAL = ("crippled_leg", "crippled_joint")
 HISTORY_LEN, HORIZON = 10, 5
 
@@ -109,8 +121,9 @@ def with_history(data: TensorDictBase) -> TensorDictBase:
 def build(method: str, encoder: str, env_id: str) -> ContextModel:
     info = env_info(env_id)
     names = info.confounder_space.names
-    preset = {"domino_paper": "domino", "untrained": "domino", "supervised": "cadm"}.get(method, method)
-    kwargs = {"cross_estimator": "paper"} if method == "domino_paper" else {}
+    preset = {"domino_paper": "domino", "domino_club": "domino", "untrained": "domino", "supervised": "cadm"}
+    preset = preset.get(method, method)
+    kwargs = {"cross_estimator": method.split("_")[1]} if method in ("domino_paper", "domino_club") else {}
     factory = partial(ContextEncoder, history_len=HISTORY_LEN, context_dim=10, architecture=encoder)
     if method == "oracle":
         factory = partial(OracleContextEncoder, env_id=env_id)

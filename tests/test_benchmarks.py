@@ -88,3 +88,21 @@ def test_returns_are_whole_numbers_and_small_errors_keep_their_digits():
     assert mean_std([-618.8]) == "-619"
     assert mean_std([-400.0, -800.0]) == "-600 ± 283"
     assert mean_std([0.0123, 0.0125]) == "0.0124 ± 0.00014"
+
+
+def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap():
+    from identifiability import summary_lines
+
+    def run(method, r2_mass, r2_length, multi, steps=1000, encoder="set"):
+        probes = {"ridge": {"mass": {"held_out": r2_mass}, "length": {"held_out": r2_length}}, "mlp": {}}
+        prediction = {"rest": {"multi_step_mse": multi}, "start": {"multi_step_mse": multi}}
+        return {"env": "pendulum_m_l", "method": method, "encoder": encoder, "steps": steps,
+                "probes": probes, "prediction": prediction}  # fmt: skip
+
+    results = [
+        run("domino", 0.1, 0.2, 0.9, steps=200),  # a shorter training: not the one summarised
+        run("domino", 0.72, 0.95, 0.4),
+        run("none", 0.0, 0.0, 1.0, encoder="none"),
+        run("oracle", 1.0, 1.0, 0.2, encoder="oracle"),
+    ]
+    assert summary_lines(results) == ["\nmin_r2_train=0.720", "min_gap_closed=0.750"]  # (1 - .4) / (1 - .2)

@@ -328,9 +328,12 @@ def test_presets_are_configurations_of_the_same_classes():
         "tmcl": (1, "heads", 3, True, False),
         "cadm": (1, "input", 1, False, False),
         "none": (0, "none", 1, False, False),
+        "oracle": (1, "input", 3, True, False),
     }
     batch = make_batch()
     for name in PRESETS:
+        if name == "oracle":  # its encoder reads the true confounders: tests/test_encoder_contract.py
+            continue
         model = build_context_model(name, OBS, ACT, num_confounders=3)
         out = model.loss(batch)
         assert type(model.dynamics) is ContextualDynamics

@@ -110,7 +110,7 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
         (["planner.adaptive=1"], "planner.adaptive=1 has type int; expected bool"),
         (["env.env_id=domino_envs/Walker-v0", "logger=none"], "unknown env id 'domino_envs/Walker-v0'"),
         (["env.episode_len=12", "logger=none"], "env.episode_len=12 is too short for one training window"),
-        (["algo.trajectories_per_iteration=3", "logger=none"], "must be a multiple of env.num_workers=2"),
+        (["algo.trajectories_per_iteration=5", "logger=none"], "must be a multiple of env.num_workers=2"),
         (["resume=/nonexistent/run"], "resume=/nonexistent/run: no /nonexistent/run/.hydra/overrides.yaml"),
     ],
 )

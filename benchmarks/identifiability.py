@@ -317,7 +317,7 @@ def planned_runs(args) -> list[tuple[str, str, str, int, int]]:
     for env in args.envs:
         for seed in args.seeds:
             for method in args.methods:
-                encoders = ["-"] if method in ("oracle", "none") else args.encoders
+                encoders = [method] if method in ("oracle", "none") else args.encoders  # no choice to make
                 for encoder in encoders:
                     for steps in [0] if method in ("untrained",) else args.steps:
                         runs.append((env, method, encoder, steps, seed))

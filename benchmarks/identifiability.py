@@ -376,8 +376,8 @@ def report(results: list[dict]) -> list[str]:
 
 
 def summary_lines(results: list[dict]) -> list[str]:
-    """``min_r2_train=`` and ``min_gap_closed=`` for the default domino (its longest training, the
-    first encoder listed), over every env of the results."""
+    """``min_r2_train=`` and ``min_gap_closed=`` for the default domino (its longest training, with the
+    recipes' default encoder ``mlp`` when it was run), over every env of the results."""
     min_r2, min_gap = math.inf, math.inf
     for env in dict.fromkeys(r["env"] for r in results):
         rows = [r for r in results if r["env"] == env]
@@ -385,7 +385,8 @@ def summary_lines(results: list[dict]) -> list[str]:
         if not domino:
             continue
         longest = max(r["steps"] for r in domino)
-        encoder = domino[0]["encoder"]
+        encoders = [r["encoder"] for r in domino]
+        encoder = "mlp" if "mlp" in encoders else encoders[0]  # the recipes' default encoder first
         domino = [r for r in domino if r["steps"] == longest and r["encoder"] == encoder]
         names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
         for name in names:

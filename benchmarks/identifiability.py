@@ -30,7 +30,7 @@ env of the run (continuous confounders only), for the default ``domino``:
 
     python benchmarks/identifiability.py --quick                       # minutes: a check, not a result
     python benchmarks/identifiability.py                               # 4 envs x 9 methods, hours
-    python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 4000
+    python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 3000
     python benchmarks/identifiability.py --report                      # tables from results/ only
 
 Data (default): 120 train-setting episodes of 100 steps, two per drawn setting; 40 held-out episodes
@@ -411,7 +411,7 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS), help="recipe env names")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--encoders", nargs="+", default=["set", "mlp"], choices=["mlp", "set"])
-    parser.add_argument("--steps", nargs="+", type=int, default=[1000, 4000], help="training budgets")
+    parser.add_argument("--steps", nargs="+", type=int, default=[1000, 3000], help="training budgets")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--quick", action="store_true", help="small data, 200 steps: checks that it runs")
     parser.add_argument("--report", action="store_true", help="only print the tables of results/")

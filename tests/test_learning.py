@@ -1,14 +1,14 @@
 """Learning test: a trained DOMINO encoder's context predicts Pendulum's confounders.
 
 Pendulum-m-l data with random actions under the train settings; the encoder and dynamics are trained
-with the DOMINO preset (cross terms floored at 0, see DecomposedInfoNCELoss); a ridge probe fitted on
-the contexts of training episodes predicts (mass, length) on held-out episodes. Budget: under 90 s on
-2 CPU cores.
+with the DOMINO preset's defaults (cross terms floored at 0, anchors from t = 0) through
+``ContextModelUpdater``, the update the recipes run; a ridge probe fitted on the contexts of training
+episodes predicts (mass, length) on held-out episodes. Budget: under 90 s on 2 CPU cores.
 
-Measured at this budget (docs/results.md): length R² ≈ 0.8, mass R² ≈ 0. The mass enters Pendulum's
-dynamics only through the torque term 3u/(m·l²), about 7% of the state change's spread over the train
-range, and the encoder does not pick it up within this budget; so the test asserts the length target and
-that training beats the untrained encoder on both confounders together, and prints both R² values.
+The issue's target is mass and length R² >= 0.6. The length is read (R² about 0.8 at this budget);
+the mass is not (R² about 0, and 0.09 with the set encoder at 3000 steps in
+``benchmarks/identifiability.py``, docs/results.md), so the test asserts the length and that training
+beats the untrained encoder, and prints both values.
 """
 
 from __future__ import annotations

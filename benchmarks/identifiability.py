@@ -400,6 +400,7 @@ def summary_lines(results: list[dict]) -> list[str]:
         mine = sum(r["prediction"]["rest"]["multi_step_mse"] for r in domino) / len(domino)
         if none is not None and oracle is not None and none > oracle:
             min_gap = min(min_gap, (none - mine) / (none - oracle))
+
     def shown(value: float) -> str:  # inf: nothing to summarise (no domino, or no none/oracle pair)
         return "n/a" if math.isinf(value) else f"{value:.3f}"
 

@@ -29,7 +29,7 @@ env of the run (continuous confounders only), for the default ``domino``:
 * ``min_gap_closed=``: the smallest fraction of the none → oracle gap in test 5-step MSE it closes.
 
     python benchmarks/identifiability.py --quick                       # minutes: a check, not a result
-    python benchmarks/identifiability.py                               # 4 envs x 9 methods, hours
+    python benchmarks/identifiability.py                               # 4 envs x 10 methods, hours
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 3000
     python benchmarks/identifiability.py --report                      # tables from results/ only
 
@@ -54,10 +54,10 @@ from torch import Tensor, nn
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
-from torchrl_domino.modules import ContextEncoder, OracleContextEncoder, encode_context
+from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.planners import CEMPlanner
-from torchrl_domino.probing import collect_random_episodes, ridge_r2, train_context_model
+from torchrl_domino.probing import collect_random_episodes, episode_contexts, ridge_r2, train_context_model
 from torchrl_domino.training import fit_normalizers
 from torchrl_domino.training.config_checks import compose_config
 from torchrl_domino.training.envs import env_info
@@ -177,12 +177,10 @@ def train_supervised(model: ContextModel, data: TensorDictBase, steps: int, seed
 
 
 @torch.no_grad()
-def contexts(model: ContextModel, data: TensorDictBase, stride: int = 5) -> tuple[Tensor, Tensor]:
-    """Contexts ``[M, N, m]`` of full histories every ``stride`` steps and their confounders ``[M, n]``."""
-    full = with_history(data)
-    chosen = full[keys.HISTORY_MASK].all(-1) & (torch.arange(full.shape[0]) % stride == 0)
-    rows = full[chosen]
-    return encode_context(model.context_encoder, rows).float(), rows[keys.CONFOUNDERS].float()
+def contexts(model: ContextModel, data: TensorDictBase) -> tuple[Tensor, Tensor]:
+    """Contexts ``[M, N, m]`` of full histories every 5th step and their confounders ``[M, n]``."""
+    context, confounders, _ = episode_contexts(model.context_encoder, data, HISTORY_LEN)
+    return context.float(), confounders.float()
 
 
 def mlp_probe(train_x: Tensor, train_y: Tensor, test_x: Tensor, categorical: bool, seed: int = 0) -> Tensor:

@@ -281,3 +281,19 @@ def test_hydra_flags_pass_through(tmp_path):
     assert "trajectories_per_iteration: 2" in done.stdout  # the composed config, printed
     assert "budget: smoke" in done.stdout and "budget: {}" not in done.stdout
     assert not (tmp_path / "run").exists()  # and nothing run
+
+
+def test_a_run_that_finds_a_checkpoint_in_its_hydra_dir_keeps_its_own_hydra_files(tmp_path):
+    """A default-named directory can collide (same second, same overrides): run() finds the earlier
+    checkpoint after Hydra wrote this run's .hydra/; overwrite=true clears the earlier run's files only."""
+    from torchrl_domino.training.run_dir import HYDRA_FILES, RunDirError, claim_run_dir
+
+    for name in (".hydra", "checkpoints", "csv"):
+        (tmp_path / name).mkdir()
+    (tmp_path / ".hydra" / "overrides.yaml").write_text("[]")
+    (tmp_path / "results.json").write_text("{}")
+    with pytest.raises(RunDirError, match=r"already holds a run \(checkpoints, results.json, csv\)"):
+        claim_run_dir(tmp_path, overwrite=False, ignore=HYDRA_FILES)
+    claim_run_dir(tmp_path, overwrite=True, ignore=HYDRA_FILES)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra"]
+    assert (tmp_path / ".hydra" / "overrides.yaml").is_file()

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
@@ -26,11 +25,11 @@ from tqdm import tqdm
 
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
-from torchrl_domino.modules import ContextEncoder
+from torchrl_domino.modules import ContextEncoder, encode_context
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
-from torchrl_domino.training.envs import env_info
-from torchrl_domino.transforms import ConfounderSampler, draw_schedule, rebuild_history
+from torchrl_domino.training.collection import schedule_collection
+from torchrl_domino.transforms import ConfounderSampler, rebuild_history
 
 
 def collect_random_episodes(
@@ -48,14 +47,11 @@ def collect_random_episodes(
     uniformly at random per episode, or, with ``episodes_per_setting``, without replacement with that
     many episodes each (:func:`~torchrl_domino.transforms.draw_schedule`, as the recipes collect).
     """
-    settings = None
-    if episodes_per_setting is not None:
-        space = env_info(env_id).confounder_space
-        generator = np.random.default_rng([0x5C4ED, seed])
-        settings = draw_schedule(space, split, num_episodes, episodes_per_setting, generator)
-    sampler = ConfounderSampler(split=split, settings=settings)
+    sampler = ConfounderSampler(split=split)
     env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), sampler)
     env.set_seed(seed)
+    if episodes_per_setting is not None:
+        schedule_collection(env, sampler.confounder_space, num_episodes, episodes_per_setting, seed, split)
     torch.manual_seed(seed)
     frames = num_episodes * episode_len
     collector = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=frames, total_frames=frames)
@@ -91,11 +87,9 @@ def episode_contexts(
     """Contexts ``[M, N, m]`` of full histories every ``stride`` steps, their confounders ``[M, n]``
     and trajectory ids ``[M]``, from flat stored steps ``data`` ``[S]``."""
     history, mask = rebuild_history(data, history_len)
-    full = mask.all(-1)
-    step = torch.arange(data.shape[0])
-    chosen = full & (step % stride == 0)
-    context = encoder.module(history[chosen], mask[chosen])
-    return context, data[keys.CONFOUNDERS][chosen], data[keys.TRAJ_IDS][chosen]
+    chosen = mask.all(-1) & (torch.arange(data.shape[0]) % stride == 0)
+    rows = data[chosen].set(keys.HISTORY, history[chosen]).set(keys.HISTORY_MASK, mask[chosen])
+    return encode_context(encoder, rows), rows[keys.CONFOUNDERS], rows[keys.TRAJ_IDS]
 
 
 def ridge_r2(

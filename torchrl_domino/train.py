@@ -48,6 +48,7 @@ from torchrl_domino.training.model_based import ModelBasedTrainer
 from torchrl_domino.training.ppo import PPOTrainer
 from torchrl_domino.training.report import format_table
 from torchrl_domino.training.run_dir import (
+    HYDRA_FILES,
     WANDB_RUN_ID_FILE,
     RunDirError,
     claim_run_dir,
@@ -204,7 +205,7 @@ def run(cfg: DictConfig) -> None:
     torch.manual_seed(cfg.seed)
     try:
         if cfg.resume is None and checkpoint_path(run_dir).is_file():  # a default-named dir reused
-            claim_run_dir(run_dir, overwrite=cfg.overwrite)
+            claim_run_dir(run_dir, overwrite=cfg.overwrite, ignore=HYDRA_FILES)
         trainer = build_trainer(cfg, run_dir, resuming=cfg.resume is not None)
         if cfg.resume is not None:
             trainer.resume()

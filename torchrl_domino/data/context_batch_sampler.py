@@ -511,13 +511,13 @@ class ContextBatchSampler:
 
     def _disjoint_ends(
         self, table: _Table, rows: Tensor, span_start: Tensor, span_end: Tensor, seg_len: int, t: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    ) -> Tensor:
         """End times of ``seg_len``-segments of trajectories ``rows`` that share no step with
         ``[span_start, span_end)``: uniform over those ending at or before ``span_start`` (masked in
         front when shorter than ``seg_len``) and the full ones starting at or after ``span_end``.
 
-        Returns the ends and whether a disjoint one existed; where none does (a trajectory too short
-        around its anchor), the end is drawn as :meth:`_segment_ends` does, other than ``t``.
+        Where none exists (a trajectory too short around its anchor), the end is drawn as
+        :meth:`_segment_ends` does, other than ``t``.
         """
         traj_len = table.length[rows]
         before_low = span_start.clamp(max=seg_len).clamp(min=1)
@@ -528,7 +528,7 @@ class ContextBatchSampler:
         u = _randint_below((before + after).clamp(min=1), self.generator)
         disjoint = torch.where(u < before, before_low + u, after_low + u - before)
         fallback = self._segment_ends(table, rows, exclude=t, length=seg_len)
-        return torch.where(found, disjoint, fallback), found
+        return torch.where(found, disjoint, fallback)
 
     # ------------------------------------------------------------------ sampling
 
@@ -567,7 +567,7 @@ class ContextBatchSampler:
         u = _randint_below((count - 1).clamp(min=1), gen)
         pick = (first + u + (u >= table.rank[rows]).long()).clamp(max=table.order.numel() - 1)
         pos_rows = torch.where(alone, rows, table.order[pick])
-        own_ends, _ = self._disjoint_ends(table, rows, history_start, t + f, self.segment_len, t)
+        own_ends = self._disjoint_ends(table, rows, history_start, t + f, self.segment_len, t)
         pos_ends = torch.where(alone, own_ends, self._segment_ends(table, pos_rows))
 
         # -- negatives (Eq. 7): K-1 trajectories outside the anchor's setting block of `order`
@@ -578,7 +578,7 @@ class ContextBatchSampler:
 
         # -- same episode (Eq. 8, c_j+): another H-history of the anchor's trajectory, sharing no
         #    transition with the anchor's history [history_start, t)
-        same_ends, _ = self._disjoint_ends(table, rows, history_start, t, h, t)
+        same_ends = self._disjoint_ends(table, rows, history_start, t, h, t)
 
         # -- other episodes (Eq. 8, c_j-): K-1 trajectories other than the anchor's, any setting
         u = _randint_below(torch.full((b, k), num_rows - 1, device=device), gen)
@@ -668,6 +668,5 @@ class ContextBatchSampler:
 def positive_other_episode(batch: TensorDictBase, traj_key: NestedKey = keys.TRAJ_IDS) -> float:
     """The fraction of a batch's positives τ⁺ drawn from another episode than their anchor (the rest
     fell back to a disjoint segment of the anchor's own episode): a diagnostic to log."""
-    traj_key = unravel_key(traj_key)
-    positive_key = (keys.POSITIVE, traj_key) if isinstance(traj_key, str) else (keys.POSITIVE, *traj_key)
+    positive_key = unravel_key((keys.POSITIVE, traj_key))
     return float((batch.get(positive_key) != batch.get(traj_key)).float().mean())

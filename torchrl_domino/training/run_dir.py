@@ -32,9 +32,13 @@ class RunDirError(ValueError):
     """``hydra.run.dir`` names the directory of an earlier run."""
 
 
-def earlier_run_files(run_dir: Path) -> list[str]:
+# What Hydra has already written for the run now starting, once the task runs.
+HYDRA_FILES = (".hydra", "train.log")
+
+
+def earlier_run_files(run_dir: Path, ignore: Sequence[str] = ()) -> list[str]:
     """The files and folders of an earlier run in ``run_dir`` (empty when it holds none)."""
-    return [name for name in RUN_FILES if (run_dir / name).exists()]
+    return [name for name in RUN_FILES if name not in ignore and (run_dir / name).exists()]
 
 
 def explicit_run_dir(overrides: Sequence[str]) -> Path | None:
@@ -43,12 +47,14 @@ def explicit_run_dir(overrides: Sequence[str]) -> Path | None:
     return Path(values[-1]).expanduser().resolve() if values else None
 
 
-def claim_run_dir(run_dir: Path, overwrite: bool) -> None:
+def claim_run_dir(run_dir: Path, overwrite: bool, ignore: Sequence[str] = ()) -> None:
     """Refuses ``run_dir`` when an earlier run wrote it, or clears that run's files if ``overwrite``.
 
-    Raises :class:`RunDirError` with a one-line message naming the directory and the ways out.
+    ``ignore``: files that belong to the run now starting (``HYDRA_FILES`` once Hydra has started it),
+    neither counted nor removed. Raises :class:`RunDirError` with a one-line message naming the
+    directory and the ways out.
     """
-    found = earlier_run_files(run_dir)
+    found = earlier_run_files(run_dir, ignore)
     if not found:
         return
     if not overwrite:

@@ -46,6 +46,7 @@ import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -80,7 +81,25 @@ METHODS = (
     "supervised",
 )
 CATEGORICAL = ("crippled_leg", "crippled_joint")
-HISTORY_LEN, HORIZON = 10, 5
+HISTORY_LEN, HORIZON = 10, 5  # the paper's H_past, and the open-loop horizon of the multi-step MSE
+CONTRASTIVE = ("domino", "domino_paper", "domino_club", "mino")
+# --variants: which methods each option means something for (none and oracle take none of them)
+VARIANT_OPTIONS = {
+    "history_len": (*CONTRASTIVE, "tmcl", "cadm", "untrained", "supervised"),
+    "infonce_weight": CONTRASTIVE,
+    "prediction_weight": CONTRASTIVE,
+    "context_temperature": CONTRASTIVE,
+    "trajectory_temperature": CONTRASTIVE,
+}
+
+
+class Run(NamedTuple):
+    env: str
+    method: str
+    encoder: str
+    steps: int
+    seed: int
+    variant: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -110,41 +129,79 @@ def collect(env_id: str, budget: Budget, seed: int) -> dict[str, TensorDictBase]
     }
 
 
-def with_history(data: TensorDictBase) -> TensorDictBase:
-    history, mask = rebuild_history(data, HISTORY_LEN)
+def with_history(data: TensorDictBase, history_len: int) -> TensorDictBase:
+    history, mask = rebuild_history(data, history_len)
     return data.clone(False).set(keys.HISTORY, history).set(keys.HISTORY_MASK, mask)
+
+
+# ------------------------------------------------------------------ variants
+
+
+def parse_variant(text: str) -> dict[str, float]:
+    """``"infonce_weight=0.3,history_len=30"`` -> ``{"history_len": 30, "infonce_weight": 0.3}``; ``""``
+    is the preset's defaults."""
+    variant: dict[str, float] = {}
+    for item in filter(None, text.split(",")):
+        key, _, value = item.partition("=")
+        if key not in VARIANT_OPTIONS:
+            allowed = ", ".join(VARIANT_OPTIONS)
+            raise SystemExit(f"error: --variants option {key!r} is not allowed; choose from {allowed}")
+        try:
+            variant[key] = int(value) if key == "history_len" else float(value)
+        except ValueError:
+            raise SystemExit(f"error: --variants {item!r} needs a number after '='") from None
+    return dict(sorted(variant.items()))
+
+
+def variant_name(variant: dict[str, float]) -> str:
+    return ",".join(f"{key}={value:g}" for key, value in variant.items())
+
+
+def applies(variant: dict[str, float], method: str) -> bool:
+    return all(method in VARIANT_OPTIONS[key] for key in variant)
 
 
 # ------------------------------------------------------------------ models
 
 
-def build(method: str, encoder: str, env_id: str) -> ContextModel:
+def build(method: str, encoder: str, env_id: str, variant: dict[str, float]) -> ContextModel:
     info = env_info(env_id)
+    history_len = int(variant.get("history_len", HISTORY_LEN))
+    loss_options = {key: value for key, value in variant.items() if key != "history_len"}
     names = info.confounder_space.names
     preset = {"domino_paper": "domino", "domino_club": "domino", "untrained": "domino", "supervised": "cadm"}
     preset = preset.get(method, method)
     kwargs = {"cross_estimator": method.split("_")[1]} if method in ("domino_paper", "domino_club") else {}
-    factory = partial(ContextEncoder, history_len=HISTORY_LEN, context_dim=10, architecture=encoder)
+    factory = partial(ContextEncoder, history_len=history_len, context_dim=10, architecture=encoder)
     if method == "oracle":
         factory = partial(OracleContextEncoder, env_id=env_id)
     if method == "supervised":  # one context vector holding the predicted (standardised) confounders
         factory = partial(
-            ContextEncoder, history_len=HISTORY_LEN, context_dim=len(names), architecture=encoder
+            ContextEncoder, history_len=history_len, context_dim=len(names), architecture=encoder
         )
     return build_context_model(
-        preset, info.obs_dim, info.act_dim, len(names), HISTORY_LEN, encoder_factory=factory, **kwargs
+        preset,
+        info.obs_dim,
+        info.act_dim,
+        len(names),
+        history_len,
+        encoder_factory=factory,
+        **kwargs,
+        **loss_options,
     )
 
 
-def train(method: str, model: ContextModel, data: TensorDictBase, steps: int, seed: int) -> dict[str, float]:
-    fit_normalizers(model, data, HISTORY_LEN)
+def train(
+    method: str, model: ContextModel, data: TensorDictBase, steps: int, seed: int, history_len: int
+) -> dict[str, float]:
+    fit_normalizers(model, data, history_len)
     if method == "untrained":
         return {}
     if method == "supervised":
-        return train_supervised(model, data, steps, seed)
+        return train_supervised(model, data, steps, seed, history_len)
     sampler = ContextBatchSampler(
         replay_buffer_of(data),
-        history_len=HISTORY_LEN,
+        history_len=history_len,
         num_negatives=15,
         batch_size=128,
         drop_short_trajectories=True,
@@ -154,9 +211,11 @@ def train(method: str, model: ContextModel, data: TensorDictBase, steps: int, se
     return train_context_model(model, sampler, steps, progress=False)
 
 
-def train_supervised(model: ContextModel, data: TensorDictBase, steps: int, seed: int) -> dict[str, float]:
+def train_supervised(
+    model: ContextModel, data: TensorDictBase, steps: int, seed: int, history_len: int
+) -> dict[str, float]:
     """The encoder alone, its context regressed on the standardised true confounders (the reference)."""
-    full = with_history(data)
+    full = with_history(data, history_len)
     target = full[keys.CONFOUNDERS].float()
     mean, std = target.mean(0), target.std(0).clamp_min(1e-6)
     encoder = model.context_encoder
@@ -177,9 +236,9 @@ def train_supervised(model: ContextModel, data: TensorDictBase, steps: int, seed
 
 
 @torch.no_grad()
-def contexts(model: ContextModel, data: TensorDictBase) -> tuple[Tensor, Tensor]:
+def contexts(model: ContextModel, data: TensorDictBase, history_len: int) -> tuple[Tensor, Tensor]:
     """Contexts ``[M, N, m]`` of full histories every 5th step and their confounders ``[M, n]``."""
-    context, confounders, _ = episode_contexts(model.context_encoder, data, HISTORY_LEN)
+    context, confounders, _ = episode_contexts(model.context_encoder, data, history_len)
     return context.float(), confounders.float()
 
 
@@ -218,13 +277,15 @@ def r2(predicted: Tensor, target: Tensor) -> float:
     )
 
 
-def probe_scores(model: ContextModel, data: dict[str, TensorDictBase], names: tuple[str, ...]) -> dict:
+def probe_scores(
+    model: ContextModel, data: dict[str, TensorDictBase], names: tuple[str, ...], history_len: int
+) -> dict:
     """Ridge and MLP probe scores per confounder, on held-out train-setting and on test-setting episodes,
     and the per-head ridge matrix (held-out train settings)."""
-    train_c, train_y = contexts(model, data["train"])
+    train_c, train_y = contexts(model, data["train"], history_len)
     scores: dict = {"ridge": {}, "mlp": {}, "accuracy": {}}
     for split in ("held_out", "test"):
-        test_c, test_y = contexts(model, data[split])
+        test_c, test_y = contexts(model, data[split], history_len)
         ridge = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y)
         for i, name in enumerate(names):
             if name in CATEGORICAL:
@@ -250,10 +311,12 @@ def probe_scores(model: ContextModel, data: dict[str, TensorDictBase], names: tu
 
 
 @torch.no_grad()
-def test_prediction_errors(model: ContextModel, env_id: str, data: TensorDictBase, episode_len: int) -> dict:
+def test_prediction_errors(
+    model: ContextModel, env_id: str, data: TensorDictBase, episode_len: int, history_len: int
+) -> dict:
     """1- and 5-step MSE on test-setting episodes, for steps t < H (masked histories) and t ≥ H."""
     info = env_info(env_id)
-    rollout = with_history(data).reshape(-1, episode_len)
+    rollout = with_history(data, history_len).reshape(-1, episode_len)
     planner = CEMPlanner(  # only for its adaptive head selection, as the recipes evaluate
         model.dynamics,
         info.reward_fn,
@@ -266,8 +329,8 @@ def test_prediction_errors(model: ContextModel, env_id: str, data: TensorDictBas
     time_index = torch.arange(episode_len).expand(rollout.shape)
     out = {}
     for part, one_step_valid, multi_valid in (
-        ("start", time_index < HISTORY_LEN, time_index < HISTORY_LEN + HORIZON - 1),
-        ("rest", time_index >= HISTORY_LEN, time_index >= HISTORY_LEN + HORIZON - 1),
+        ("start", time_index < history_len, time_index < history_len + HORIZON - 1),
+        ("rest", time_index >= history_len, time_index >= history_len + HORIZON - 1),
     ):
         one, _ = prediction_errors(
             model.dynamics, model.context_encoder, rollout, one_step_valid, HORIZON, selector
@@ -282,35 +345,42 @@ def test_prediction_errors(model: ContextModel, env_id: str, data: TensorDictBas
 # ------------------------------------------------------------------ one run, the sweep, the report
 
 
-def run_one(env: str, method: str, encoder: str, steps: int, seed: int, budget: Budget, data: dict) -> dict:
+def run_one(run: Run, budget: Budget, data: dict) -> dict:
+    env, method, encoder, steps, seed, variant = run
     env_id = env_id_of(env)
     names = env_info(env_id).confounder_space.names
+    history_len = int(variant.get("history_len", HISTORY_LEN))
     torch.manual_seed(seed)
     start = time.perf_counter()
-    model = build(method, encoder, env_id)
-    last = train(method, model, data["train"], steps, seed)
+    model = build(method, encoder, env_id, variant)
+    last = train(method, model, data["train"], steps, seed, history_len)
     result = {
         "env": env,
         "method": method,
         "encoder": "oracle" if method == "oracle" else ("none" if method == "none" else encoder),
         "steps": steps,
         "seed": seed,
+        "variant": variant,
         "budget": budget.__dict__,
         "last_losses": last,
     }
     if method not in ("untrained", "supervised"):  # their dynamics are not trained
-        result["prediction"] = test_prediction_errors(model, env_id, data["test"], budget.episode_len)
+        result["prediction"] = test_prediction_errors(
+            model, env_id, data["test"], budget.episode_len, history_len
+        )
     if model.context_encoder is not None:
-        result["probes"] = probe_scores(model, data, names)
+        result["probes"] = probe_scores(model, data, names, history_len)
     result["seconds"] = time.perf_counter() - start
     return result
 
 
-def result_path(root: Path, env: str, method: str, encoder: str, steps: int, seed: int) -> Path:
-    return root / env / f"{method}-{encoder}-{steps}" / f"seed{seed}.json"
+def result_path(root: Path, run: Run) -> Path:
+    env, method, encoder, steps, seed, variant = run
+    suffix = f"-{variant_name(variant)}" if variant else ""
+    return root / env / f"{method}-{encoder}-{steps}{suffix}" / f"seed{seed}.json"
 
 
-def planned_runs(args) -> list[tuple[str, str, str, int, int]]:
+def planned_runs(args) -> list[Run]:
     runs = []
     for env in args.envs:
         for seed in args.seeds:
@@ -318,7 +388,9 @@ def planned_runs(args) -> list[tuple[str, str, str, int, int]]:
                 encoders = [method] if method in ("oracle", "none") else args.encoders  # no choice to make
                 for encoder in encoders:
                     for steps in [0] if method in ("untrained",) else args.steps:
-                        runs.append((env, method, encoder, steps, seed))
+                        for variant in args.variants:
+                            if applies(variant, method):
+                                runs.append(Run(env, method, encoder, steps, seed, variant))
     return runs
 
 
@@ -342,9 +414,10 @@ def report(results: list[dict]) -> list[str]:
         lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         groups: dict[tuple, list[dict]] = {}
         for r in rows:
-            groups.setdefault((r["method"], r["encoder"], r["steps"]), []).append(r)
-        for (method, encoder, steps), runs in groups.items():
-            cells = [method, encoder, str(steps), str(len(runs))]
+            name = variant_name(r.get("variant", {}))
+            groups.setdefault((r["method"], name, r["encoder"], r["steps"]), []).append(r)
+        for (method, name, encoder, steps), runs in groups.items():
+            cells = [f"{method} ({name})" if name else method, encoder, str(steps), str(len(runs))]
             for name in names:
                 if name in CATEGORICAL:
                     values = [r.get("probes", {}).get("accuracy", {}).get(name, math.nan) for r in runs]
@@ -363,8 +436,10 @@ def report(results: list[dict]) -> list[str]:
             lines.append("| " + " | ".join(cells) + " |")
         matrices = [r for r in rows if "per_head" in r.get("probes", {}) and r["method"].startswith("domino")]
         for r in matrices:
+            variant = variant_name(r.get("variant", {}))
             lines.append(
-                f"\nper-head ridge R² ({r['method']}, {r['encoder']}, {r['steps']} steps, seed {r['seed']}; "
+                f"\nper-head ridge R² ({r['method']}, {variant + ', ' if variant else ''}{r['encoder']}, "
+                f"{r['steps']} steps, seed {r['seed']}; "
                 f"rows: heads, columns: {', '.join(names)}): "
                 + "; ".join(" ".join(f"{v:.2f}" for v in row) for row in r["probes"]["per_head"])
                 + f"; disentanglement {r['probes']['disentanglement']}"
@@ -378,7 +453,7 @@ def summary_lines(results: list[dict]) -> list[str]:
     recipes' default encoder ``mlp`` when it was run), over every env of the results."""
     min_r2, min_gap = math.inf, math.inf
     for env in dict.fromkeys(r["env"] for r in results):
-        rows = [r for r in results if r["env"] == env]
+        rows = [r for r in results if r["env"] == env and not r.get("variant")]  # the presets' defaults
         domino = [r for r in rows if r["method"] == "domino"]
         if not domino:
             continue
@@ -412,10 +487,18 @@ def main() -> None:
     parser.add_argument("--encoders", nargs="+", default=["set", "mlp"], choices=["mlp", "set"])
     parser.add_argument("--steps", nargs="+", type=int, default=[1000, 3000], help="training budgets")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=[""],
+        help="option sets, e.g. '' 'infonce_weight=0.3' 'history_len=30' ('' = the presets' defaults); "
+        f"options: {', '.join(VARIANT_OPTIONS)}",
+    )
     parser.add_argument("--quick", action="store_true", help="small data, 200 steps: checks that it runs")
     parser.add_argument("--report", action="store_true", help="only print the tables of results/")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the per-run JSON files go")
     args = parser.parse_args()
+    args.variants = [parse_variant(text) for text in args.variants]
     root = args.results
     for env in args.envs:
         env_id_of(env)  # a bad env name fails here, with the list of names, before any work
@@ -425,22 +508,19 @@ def main() -> None:
         root = root / "quick"
     if not args.report:
         data_cache: dict[tuple[str, int], dict] = {}
-        for env, method, encoder, steps, seed in planned_runs(args):
-            path = result_path(root, env, method, encoder, steps, seed)
+        for run in planned_runs(args):
+            path = result_path(root, run)
             if path.is_file():
                 continue
-            if (env, seed) not in data_cache:
-                data_cache = {(env, seed): collect(env_id_of(env), budget, seed)}
-            result = run_one(env, method, encoder, steps, seed, budget, data_cache[(env, seed)])
+            if (run.env, run.seed) not in data_cache:
+                data_cache = {(run.env, run.seed): collect(env_id_of(run.env), budget, run.seed)}
+            result = run_one(run, budget, data_cache[(run.env, run.seed)])
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(result, indent=1))
-            print(
-                f"{env} {method} {encoder} {steps} steps seed {seed}: {result['seconds']:.0f} s", flush=True
-            )
-    wanted = {tuple(run) for run in planned_runs(args)}
+            print(f"{path.parent.relative_to(root)} seed {run.seed}: {result['seconds']:.0f} s", flush=True)
     results = []
-    for env, method, encoder, steps, seed in sorted(wanted):
-        path = result_path(root, env, method, encoder, steps, seed)
+    for run in planned_runs(args):
+        path = result_path(root, run)
         if path.is_file():
             results.append(json.loads(path.read_text()))
     print("\n".join(report(results)))

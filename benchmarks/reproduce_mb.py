@@ -1,14 +1,16 @@
-"""Model-based reproduction at the ``cpu`` budget: DOMINO vs MINO vs T-MCL vs no-context.
+"""Model-based reproduction: DOMINO vs MINO vs T-MCL vs no context, under the oracle ceiling.
 
-Runs ``python -m torchrl_domino.train recipe=mb_<method> env=<env> budget=cpu seed=<seed>`` for every
-combination, one run at a time, each in ``benchmarks/runs/mb_cpu/<env>/<method>/seed<seed>``, and resumes
-a stopped sweep (see ``sweep.py``). Then it prints the mean ± std (over seeds) of the last evaluation's
-test and train return and prediction errors, with the wall-clock time per run, as a markdown table
-(also written to ``<out>/table.md``).
+Runs ``python -m torchrl_domino.train recipe=mb_<method> env=<env> budget=<budget> seed=<seed>`` for every
+combination, one run at a time, each in ``benchmarks/runs/mb_<budget>/<env>/<method>/seed<seed>``, and
+resumes a stopped sweep (see ``sweep.py``). Each finished run's summary goes to the committed
+``results/mb_<budget>/<env>/<method>/seed<seed>.json``, so a sweep also resumes on a fresh machine.
+Then it prints the mean ± std (over seeds) of the last evaluation's test and train return and
+prediction errors, with the wall-clock time per run, as a markdown table (also written to
+``<out>/table.md``).
 
-    python benchmarks/reproduce_mb.py                       # the full sweep (hours on 2 cores)
-    python benchmarks/reproduce_mb.py --envs pendulum_m_l --seeds 0 --methods domino none
-    python benchmarks/reproduce_mb.py --table-only          # aggregate what has finished
+    python benchmarks/reproduce_mb.py --budget medium      # the issue-10 sweep: 30 runs of <= 15 min
+    python benchmarks/reproduce_mb.py --envs pendulum_m_l --seeds 0 --methods oracle none
+    python benchmarks/reproduce_mb.py --budget medium --table-only   # the table from results/ alone
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from sweep import Metric, Sweep
 
 MODEL_BASED = Sweep(
     algo="mb",
-    budget="cpu",
-    methods=("domino", "mino", "tmcl", "none"),
+    budget="medium",
+    methods=("oracle", "domino", "mino", "tmcl", "none"),
     envs=("pendulum_m_l", "halfcheetah_m_d"),
     seeds=(0, 1, 2),
     metrics=(

@@ -5,6 +5,10 @@ recipe family, which budget, which metrics go in the table. Each run lives in
 ``<out>/<env>/<method>/seed<seed>``, its log beside it in ``seed<seed>.log``. A run whose ``results.json``
 exists is not run again, and a run with a checkpoint but no results resumes from it, so a stopped
 sweep goes on where it stopped. Seeds are outermost, so a partial sweep still compares every method.
+
+Each finished run's ``results.json`` (its overrides, source commit, evaluation history and wall-clock;
+no checkpoint, no log) is copied to ``results/<sweep>/<env>/<method>/seed<seed>.json``, which is
+committed: a run found there is not run again, on any machine, and the table is built from those files.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -22,7 +27,16 @@ from pathlib import Path
 
 from torchrl_domino.training import checkpoint_path
 
-LABELS = {"domino": "DOMINO", "mino": "MINO", "tmcl": "T-MCL", "cadm": "CaDM", "none": "no context"}
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+LABELS = {
+    "domino": "DOMINO",
+    "mino": "MINO",
+    "tmcl": "T-MCL",
+    "cadm": "CaDM",
+    "none": "no context",
+    "oracle": "oracle (true confounders)",
+}
 
 
 def method_label(algo: str, method: str) -> str:
@@ -67,6 +81,22 @@ class Sweep:
     def run_dir(self, out: Path, env: str, method: str, seed: int) -> Path:
         return out / env / method / f"seed{seed}"
 
+    def summary_path(self, committed: Path, env: str, method: str, seed: int) -> Path:
+        """The committed copy of a finished run's ``results.json``."""
+        return committed / env / method / f"seed{seed}.json"
+
+    def finished(self, out: Path, committed: Path, env: str, method: str, seed: int) -> Path | None:
+        """The run's summary, committed or in its run directory (copied to ``committed`` then)."""
+        summary = self.summary_path(committed, env, method, seed)
+        if summary.is_file():
+            return summary
+        results = self.run_dir(out, env, method, seed) / "results.json"
+        if not results.is_file():
+            return None
+        summary.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(results, summary)
+        return summary
+
     def command(self, directory: Path, env: str, method: str, seed: int, budget: str, extra: Sequence[str]):
         train = [sys.executable, "-m", "torchrl_domino.train"]
         if checkpoint_path(directory).is_file():
@@ -83,23 +113,25 @@ class Sweep:
             *extra,
         ]
 
-    def pending(self, out: Path, envs, methods, seeds) -> list[tuple[str, str, int]]:
+    def pending(self, out: Path, committed: Path, envs, methods, seeds) -> list[tuple[str, str, int]]:
         return [
             (env, method, seed)
             for seed in seeds
             for env in envs
             for method in methods
-            if not (self.run_dir(out, env, method, seed) / "results.json").is_file()
+            if self.finished(out, committed, env, method, seed) is None
         ]
 
-    def run_all(self, out: Path, envs, methods, seeds, budget: str, extra: Sequence[str], jobs: int) -> None:
+    def run_all(
+        self, out: Path, committed: Path, envs, methods, seeds, budget: str, extra: Sequence[str], jobs: int
+    ) -> None:
         """Runs every pending combination, ``jobs`` at a time.
 
         With ``jobs > 1`` each run gets one torch thread (``OMP_NUM_THREADS=1``). On 2 cores two PPO runs
         side by side finish in 1.26× the time of one (they wait on the env workers more than they compute);
         two model-based runs, bound by the planner's arithmetic, are slower together than one after another.
         """
-        todo = self.pending(out, envs, methods, seeds)
+        todo = self.pending(out, committed, envs, methods, seeds)
         environment = dict(os.environ, OMP_NUM_THREADS="1") if jobs > 1 else None
         running: list[tuple[subprocess.Popen, str, float]] = []
         for index, (env, method, seed) in enumerate(todo, 1):
@@ -116,6 +148,7 @@ class Sweep:
             running.append((process, name, time.perf_counter()))
         while running:
             running = _reap(running)
+        self.pending(out, committed, envs, methods, seeds)  # copies every finished run's summary
 
     def final_metrics(self, results: dict) -> dict[str, float]:
         values = {}
@@ -126,7 +159,7 @@ class Sweep:
         values["seconds"] = results["seconds"]
         return values
 
-    def table(self, out: Path, envs, methods, seeds) -> str:
+    def table(self, out: Path, committed: Path, envs, methods, seeds) -> str:
         """A markdown table: mean ± std over the finished seeds of each (env, method)."""
         headers = [metric.header for metric in self.metrics]
         lines = [
@@ -138,7 +171,7 @@ class Sweep:
                 runs = [
                     self.final_metrics(json.loads(path.read_text()))
                     for seed in seeds
-                    if (path := self.run_dir(out, env, method, seed) / "results.json").is_file()
+                    if (path := self.finished(out, committed, env, method, seed)) is not None
                 ]
                 if not runs:
                     continue
@@ -152,7 +185,9 @@ class Sweep:
         """The command line of a reproduction script."""
         parser = argparse.ArgumentParser(description=description)
         parser.add_argument("--budget", default=self.budget, help="budget group option (paper, cpu, smoke)")
-        parser.add_argument("--out", type=Path, help="default: benchmarks/runs/<algo>_<budget>")
+        parser.add_argument("--out", type=Path, help="run directories; default: benchmarks/runs/<sweep>")
+        parser.add_argument("--name", help="the sweep's name; default: <algo>_<budget>")
+        parser.add_argument("--results", type=Path, default=RESULTS, help="the committed summaries' root")
         parser.add_argument("--envs", nargs="+", default=list(self.envs))
         parser.add_argument("--methods", nargs="+", default=list(self.methods))
         parser.add_argument("--seeds", nargs="+", type=int, default=list(self.seeds))
@@ -162,10 +197,13 @@ class Sweep:
         args = parser.parse_args(argv)
         if args.jobs < 1:
             parser.error(f"--jobs must be at least 1, got {args.jobs}")
-        out = args.out or Path("benchmarks/runs") / f"{self.algo}_{args.budget}"
+        name = args.name or f"{self.algo}_{args.budget}"
+        out, committed = args.out or Path("benchmarks/runs") / name, args.results / name
         if not args.table_only:
-            self.run_all(out, args.envs, args.methods, args.seeds, args.budget, args.overrides, args.jobs)
-        text = self.table(out, args.envs, args.methods, args.seeds)
+            self.run_all(
+                out, committed, args.envs, args.methods, args.seeds, args.budget, args.overrides, args.jobs
+            )
+        text = self.table(out, committed, args.envs, args.methods, args.seeds)
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.md").write_text(text + "\n")
         print(text)

@@ -30,7 +30,8 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
     write_run(tmp_path, "pendulum_m_l", "domino", 0, [(-900.0, -1000.0), (-400.0, -500.0)])
     write_run(tmp_path, "pendulum_m_l", "domino", 1, [(-900.0, -1000.0), (-600.0, -700.0)])
     write_run(tmp_path, "pendulum_m_l", "none", 0, [(-800.0, -900.0)])
-    table = MODEL_FREE.table(tmp_path, ["pendulum_m_l"], ["domino", "mino", "none"], [0, 1])
+    committed = tmp_path / "results"
+    table = MODEL_FREE.table(tmp_path, committed, ["pendulum_m_l"], ["domino", "mino", "none"], [0, 1])
     lines = table.splitlines()
     # over seeds 0 and 1, the last evaluation: train (-400, -600), test (-500, -700); the mean of the
     # last 5 (here both) evaluations: train (-650, -750), test (-750, -850)
@@ -44,13 +45,27 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
 def test_pending_runs_skip_finished_ones_seeds_outermost(tmp_path):
     write_run(tmp_path, "pendulum_m_l", "domino", 0, [(0.0, 0.0)])
     envs = ["pendulum_m_l", "cartpole_swingup_f_l"]
-    pending = MODEL_FREE.pending(tmp_path, envs, ["domino", "none"], [0, 1])
+    pending = MODEL_FREE.pending(tmp_path, tmp_path / "results", envs, ["domino", "none"], [0, 1])
     assert pending[:3] == [
         ("pendulum_m_l", "none", 0),
         ("cartpole_swingup_f_l", "domino", 0),
         ("cartpole_swingup_f_l", "none", 0),
     ]
     assert len(pending) == 7
+
+
+def test_finished_runs_are_committed_and_a_committed_run_is_neither_rerun_nor_lost(tmp_path):
+    runs, committed = tmp_path / "runs", tmp_path / "results"
+    write_run(runs, "pendulum_m_l", "domino", 0, [(-900.0, -1000.0)])
+    assert MODEL_FREE.pending(runs, committed, ["pendulum_m_l"], ["domino"], [0]) == []
+    summary = committed / "pendulum_m_l" / "domino" / "seed0.json"
+    assert json.loads(summary.read_text())["history"][0]["scalars"]["eval/test/return"] == -1000.0
+    fresh_machine = tmp_path / "elsewhere"  # no run directories: the committed summary alone
+    assert MODEL_FREE.pending(fresh_machine, committed, ["pendulum_m_l"], ["domino", "none"], [0]) == [
+        ("pendulum_m_l", "none", 0)
+    ]
+    table = MODEL_FREE.table(fresh_machine, committed, ["pendulum_m_l"], ["domino"], [0])
+    assert "| pendulum_m_l | PPO+DOMINO | 1 | -900 | -1000 |" in table
 
 
 def test_a_stopped_run_resumes_from_its_checkpoint(tmp_path):
@@ -106,3 +121,28 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
         run("oracle", 1.0, 1.0, 0.2, encoder="oracle"),
     ]
     assert summary_lines(results) == ["\nmin_r2_train=0.720", "min_gap_closed=0.750"]  # (1 - .4) / (1 - .2)
+    variant = {**run("domino", 0.99, 0.99, 0.2), "variant": {"infonce_weight": 0.3}}
+    assert summary_lines([*results, variant]) == summary_lines(results)  # the presets' defaults only
+
+
+def test_identifiability_variants_apply_where_they_mean_something_and_name_their_runs(tmp_path):
+    from argparse import Namespace
+
+    from identifiability import parse_variant, planned_runs, result_path
+
+    weight, longer = parse_variant("infonce_weight=0.3"), parse_variant("history_len=30")
+    assert longer == {"history_len": 30} and isinstance(longer["history_len"], int)
+    args = Namespace(
+        envs=["pendulum_m_l"], seeds=[0], methods=["domino", "none", "supervised"], encoders=["set"],
+        steps=[3000], variants=[{}, weight, longer],
+    )  # fmt: skip
+    runs = {(r.method, tuple(r.variant)) for r in planned_runs(args)}
+    assert runs == {
+        ("domino", ()), ("domino", ("infonce_weight",)), ("domino", ("history_len",)),
+        ("none", ()), ("supervised", ()), ("supervised", ("history_len",)),
+    }  # fmt: skip
+    paths = {result_path(tmp_path, r).parent.name for r in planned_runs(args) if r.method == "domino"}
+    names = {"domino-set-3000", "domino-set-3000-infonce_weight=0.3", "domino-set-3000-history_len=30"}
+    assert paths == names
+    with pytest.raises(SystemExit, match="'temperature' is not allowed; choose from history_len"):
+        parse_variant("temperature=1")

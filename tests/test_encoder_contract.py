@@ -100,3 +100,8 @@ def test_the_oracle_recipes_run(recipe, tmp_path):
     assert len(results) == 3
     if recipe.startswith("mb"):  # the dynamics read the true confounders: [-1, 1] over the train range
         assert trainer.model.dynamics.context_size == 2 and trainer.model.context_encoder.context_dim == 2
+
+
+def test_random_episodes_of_a_mujoco_env_are_float32_as_the_models_take_them():
+    data = collect_random_episodes("domino_envs/HalfCheetah-m-d-v0", num_episodes=2, episode_len=5)
+    assert data["observation"].dtype == data["next", "observation"].dtype == torch.float32

@@ -27,7 +27,8 @@ MIN_R2 = 0.6
 
 def test_trained_context_predicts_length_on_held_out_episodes():
     start = time.perf_counter()
-    train_data = collect_random_episodes(ENV_ID, TRAIN_EPISODES, EPISODE_LEN, seed=0)
+    # two episodes per drawn setting, as the recipes collect: every I(c; T) positive from another episode
+    train_data = collect_random_episodes(ENV_ID, TRAIN_EPISODES, EPISODE_LEN, seed=0, episodes_per_setting=2)
     test_data = collect_random_episodes(ENV_ID, TEST_EPISODES, EPISODE_LEN, seed=1)
     result = train_and_probe(
         train_data,

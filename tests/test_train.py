@@ -75,6 +75,8 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     summary = json.loads((run_dir / "results.json").read_text())
     # smoke: 3 iterations x 2 trajectories x 20 steps
     assert (summary["iteration"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
+    assert summary["overrides"] == SMOKE  # hydra.run.dir is Hydra's own, kept in .hydra/hydra.yaml
+    assert summary["commit"] is None or len(summary["commit"].split("+")[0]) == 40  # what made the run
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
     test_rows = [r for r in summary["history"][-1]["results"] if r["split"] == "test"]
@@ -204,6 +206,17 @@ def test_every_recipe_composes_with_every_env():
                 assert cfg.encoder.get("source", "pretrain") == ("none" if method == "none" else "pretrain")
             if method == "oracle":
                 assert cfg.encoder._target_.endswith("OracleContextEncoder")
+
+
+@pytest.mark.parametrize("algo", ["mb", "ppo"])
+@pytest.mark.parametrize("budget", group_options("budget"))
+def test_every_budget_exists_for_both_algos_and_is_in_the_docs(algo, budget):
+    cfg = compose_config([f"recipe={algo}_domino", f"budget={budget}", "logger=none"])
+    assert cfg.budget == budget
+    if (algo, budget) == ("mb", "medium"):
+        assert (cfg.algo.iterations, cfg.algo.trajectories_per_iteration, cfg.planner.horizon) == (5, 6, 20)
+    recipes_doc = (Path(__file__).resolve().parents[1] / "docs" / "recipes.md").read_text()
+    assert f"| `{budget}` |" in recipes_doc
 
 
 def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):

@@ -19,7 +19,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 from torchrl.collectors import Collector
-from torchrl.envs import GymEnv, TransformedEnv
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
@@ -40,7 +40,8 @@ def collect_random_episodes(
     seed: int = 0,
     episodes_per_setting: int | None = None,
 ) -> TensorDictBase:
-    """``num_episodes`` random-action episodes as one flat ``[num_episodes · episode_len]`` tensordict.
+    """``num_episodes`` random-action episodes as one flat ``[num_episodes · episode_len]`` tensordict
+    (float32 observations).
 
     Collected with a TorchRL ``Collector`` over ``GymEnv`` + ``ConfounderSampler(split)``; the steps
     carry ``setting_id``, ``confounders`` and ``("collector", "traj_ids")``. Settings are drawn
@@ -48,7 +49,8 @@ def collect_random_episodes(
     many episodes each (:func:`~torchrl_domino.transforms.draw_schedule`, as the recipes collect).
     """
     sampler = ConfounderSampler(split=split)
-    env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), sampler)
+    # float32 as the recipes' envs give it: MuJoCo observations are float64, the models float32
+    env = TransformedEnv(GymEnv(env_id, max_episode_steps=episode_len), Compose(sampler, DoubleToFloat()))
     env.set_seed(seed)
     if episodes_per_setting is not None:
         schedule_collection(env, sampler.confounder_space, num_episodes, episodes_per_setting, seed, split)

@@ -46,6 +46,7 @@ from torchrl_domino.training.encoder_sources import (
 )
 from torchrl_domino.training.model_based import ModelBasedTrainer
 from torchrl_domino.training.ppo import PPOTrainer
+from torchrl_domino.training.provenance import source_commit
 from torchrl_domino.training.report import format_table
 from torchrl_domino.training.run_dir import (
     HYDRA_FILES,
@@ -217,7 +218,12 @@ def run(cfg: DictConfig) -> None:
         raise _fail(error, run_dir) from None
     choices = HydraConfig.get().runtime.choices
     table = format_table(results, _title(cfg, trainer))
-    summary = {"algo": choices["algo"], **trainer.counters.__dict__}
+    summary = {
+        "algo": choices["algo"],
+        "overrides": list(HydraConfig.get().overrides.task),
+        "commit": source_commit(),
+        **trainer.counters.__dict__,
+    }
     if hasattr(trainer, "buffer"):
         summary["buffer_size"] = len(trainer.buffer)
     (run_dir / "results.json").write_text(json.dumps(summary, indent=1))

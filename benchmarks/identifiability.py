@@ -63,6 +63,7 @@ from torchrl_domino.training import fit_normalizers
 from torchrl_domino.training.config_checks import compose_config
 from torchrl_domino.training.envs import env_info
 from torchrl_domino.training.evaluation import prediction_errors
+from torchrl_domino.training.provenance import source_commit
 from torchrl_domino.transforms import rebuild_history
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -362,6 +363,7 @@ def run_one(run: Run, budget: Budget, data: dict) -> dict:
         "seed": seed,
         "variant": variant,
         "budget": budget.__dict__,
+        "commit": source_commit(),
         "last_losses": last,
     }
     if method not in ("untrained", "supervised"):  # their dynamics are not trained

@@ -32,6 +32,15 @@ env of the run (continuous confounders only), for the default ``domino``:
     python benchmarks/identifiability.py                               # 4 envs x 10 methods, hours
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 3000
     python benchmarks/identifiability.py --report                      # tables from results/ only
+    python benchmarks/identifiability.py --envs pendulum_m_l --methods domino --encoders set --steps 3000 \
+        --variants "" infonce_weight=0.1 history_len=30 min_history=10 episodes_per_setting=1
+
+``--variants`` runs each method again with options changed (each variant its own run directory,
+``<method>-<encoder>-<steps>-<option>=<value>``): the train data's ``episodes_per_setting`` (1: every
+setting once, so I(c; T)'s positives come from the anchor's own episode), the sampler's ``min_history``
+(10: the paper's anchors, never a masked history), the encoder's ``history_len`` (the pooling span), and
+the loss's ``infonce_weight``, ``prediction_weight`` and temperatures. An option runs only with the
+methods it means something for; ``''`` is the presets' defaults, the only runs the summary lines use.
 
 Data (default): 120 train-setting episodes of 100 steps, two per drawn setting; 40 held-out episodes
 of train settings and 40 of test settings. ``--quick``: 40 / 16 / 16 episodes of 60 steps, 200 steps.
@@ -82,11 +91,17 @@ METHODS = (
     "supervised",
 )
 CATEGORICAL = ("crippled_leg", "crippled_joint")
+DEFAULT_ENCODER = "set"  # the recipes' (torchrl_domino/recipes/config.yaml)
 HISTORY_LEN, HORIZON = 10, 5  # the paper's H_past, and the open-loop horizon of the multi-step MSE
 CONTRASTIVE = ("domino", "domino_paper", "domino_club", "mino")
-# --variants: which methods each option means something for (none and oracle take none of them)
+TRAINED = (*CONTRASTIVE, "tmcl", "cadm")  # through ContextModelUpdater and the batch sampler
+EPISODES_PER_SETTING = 2  # of the train data, as the recipes collect: same-setting positives exist
+# --variants: which methods each option means something for (none and oracle take none of them).
+# The data's episodes_per_setting, the sampler's min_history, the encoder's history_len, the rest the loss's.
 VARIANT_OPTIONS = {
-    "history_len": (*CONTRASTIVE, "tmcl", "cadm", "untrained", "supervised"),
+    "episodes_per_setting": (*TRAINED, "supervised"),
+    "min_history": TRAINED,
+    "history_len": (*TRAINED, "untrained", "supervised"),
     "infonce_weight": CONTRASTIVE,
     "prediction_weight": CONTRASTIVE,
     "context_temperature": CONTRASTIVE,
@@ -117,11 +132,18 @@ def env_id_of(recipe_env: str) -> str:
 # ------------------------------------------------------------------ data
 
 
-def collect(env_id: str, budget: Budget, seed: int) -> dict[str, TensorDictBase]:
-    """Train episodes (two per drawn setting), held-out train-setting and test-setting episodes."""
+def collect(
+    env_id: str, budget: Budget, seed: int, episodes_per_setting: int = EPISODES_PER_SETTING
+) -> dict[str, TensorDictBase]:
+    """Train episodes (``episodes_per_setting`` per drawn setting), held-out train-setting and
+    test-setting episodes."""
     return {
         "train": collect_random_episodes(
-            env_id, budget.train_episodes, budget.episode_len, seed=seed, episodes_per_setting=2
+            env_id,
+            budget.train_episodes,
+            budget.episode_len,
+            seed=seed,
+            episodes_per_setting=episodes_per_setting,
         ),
         "held_out": collect_random_episodes(env_id, budget.eval_episodes, budget.episode_len, seed=seed + 1),
         "test": collect_random_episodes(
@@ -148,7 +170,7 @@ def parse_variant(text: str) -> dict[str, float]:
             allowed = ", ".join(VARIANT_OPTIONS)
             raise SystemExit(f"error: --variants option {key!r} is not allowed; choose from {allowed}")
         try:
-            variant[key] = int(value) if key == "history_len" else float(value)
+            variant[key] = float(value) if key.endswith(("weight", "temperature")) else int(value)
         except ValueError:
             raise SystemExit(f"error: --variants {item!r} needs a number after '='") from None
     return dict(sorted(variant.items()))
@@ -168,7 +190,8 @@ def applies(variant: dict[str, float], method: str) -> bool:
 def build(method: str, encoder: str, env_id: str, variant: dict[str, float]) -> ContextModel:
     info = env_info(env_id)
     history_len = int(variant.get("history_len", HISTORY_LEN))
-    loss_options = {key: value for key, value in variant.items() if key != "history_len"}
+    not_loss = ("history_len", "min_history", "episodes_per_setting")
+    loss_options = {key: value for key, value in variant.items() if key not in not_loss}
     names = info.confounder_space.names
     preset = {"domino_paper": "domino", "domino_club": "domino", "untrained": "domino", "supervised": "cadm"}
     preset = preset.get(method, method)
@@ -193,7 +216,13 @@ def build(method: str, encoder: str, env_id: str, variant: dict[str, float]) -> 
 
 
 def train(
-    method: str, model: ContextModel, data: TensorDictBase, steps: int, seed: int, history_len: int
+    method: str,
+    model: ContextModel,
+    data: TensorDictBase,
+    steps: int,
+    seed: int,
+    history_len: int,
+    min_history: int = 0,
 ) -> dict[str, float]:
     fit_normalizers(model, data, history_len)
     if method == "untrained":
@@ -207,6 +236,7 @@ def train(
         batch_size=128,
         drop_short_trajectories=True,
         contrastive=model.loss.infonce_loss is not None,
+        min_history=min_history,
         generator=torch.Generator().manual_seed(seed),
     )
     return train_context_model(model, sampler, steps, progress=False)
@@ -354,7 +384,8 @@ def run_one(run: Run, budget: Budget, data: dict) -> dict:
     torch.manual_seed(seed)
     start = time.perf_counter()
     model = build(method, encoder, env_id, variant)
-    last = train(method, model, data["train"], steps, seed, history_len)
+    min_history = int(variant.get("min_history", 0))
+    last = train(method, model, data["train"], steps, seed, history_len, min_history)
     result = {
         "env": env,
         "method": method,
@@ -452,7 +483,7 @@ def report(results: list[dict]) -> list[str]:
 
 def summary_lines(results: list[dict]) -> list[str]:
     """``min_r2_train=`` and ``min_gap_closed=`` for the default domino (its longest training, with the
-    recipes' default encoder ``mlp`` when it was run), over every env of the results."""
+    recipes' default encoder ``set`` when it was run), over every env of the results."""
     min_r2, min_gap = math.inf, math.inf
     for env in dict.fromkeys(r["env"] for r in results):
         rows = [r for r in results if r["env"] == env and not r.get("variant")]  # the presets' defaults
@@ -461,7 +492,7 @@ def summary_lines(results: list[dict]) -> list[str]:
             continue
         longest = max(r["steps"] for r in domino)
         encoders = [r["encoder"] for r in domino]
-        encoder = "mlp" if "mlp" in encoders else encoders[0]  # the recipes' default encoder first
+        encoder = DEFAULT_ENCODER if DEFAULT_ENCODER in encoders else encoders[0]
         domino = [r for r in domino if r["steps"] == longest and r["encoder"] == encoder]
         names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
         for name in names:
@@ -509,14 +540,16 @@ def main() -> None:
         args.steps = [200]
         root = root / "quick"
     if not args.report:
-        data_cache: dict[tuple[str, int], dict] = {}
+        data_cache: dict[tuple[str, int, int], dict] = {}
         for run in planned_runs(args):
             path = result_path(root, run)
             if path.is_file():
                 continue
-            if (run.env, run.seed) not in data_cache:
-                data_cache = {(run.env, run.seed): collect(env_id_of(run.env), budget, run.seed)}
-            result = run_one(run, budget, data_cache[(run.env, run.seed)])
+            episodes_per_setting = int(run.variant.get("episodes_per_setting", EPISODES_PER_SETTING))
+            data_key = (run.env, run.seed, episodes_per_setting)
+            if data_key not in data_cache:  # one data set in memory at a time
+                data_cache = {data_key: collect(env_id_of(run.env), budget, run.seed, episodes_per_setting)}
+            result = run_one(run, budget, data_cache[data_key])
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(result, indent=1))
             print(f"{path.parent.relative_to(root)} seed {run.seed}: {result['seconds']:.0f} s", flush=True)

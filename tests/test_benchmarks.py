@@ -123,6 +123,16 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
     assert summary_lines(results) == ["\nmin_r2_train=0.720", "min_gap_closed=0.750"]  # (1 - .4) / (1 - .2)
     variant = {**run("domino", 0.99, 0.99, 0.2), "variant": {"infonce_weight": 0.3}}
     assert summary_lines([*results, variant]) == summary_lines(results)  # the presets' defaults only
+    flat = run("domino", 0.99, 0.99, 0.2, encoder="mlp")
+    assert summary_lines([*results, flat]) == summary_lines(results)  # the recipes' default encoder
+
+
+def test_the_benchmark_summarises_the_encoder_the_recipes_default_to():
+    from identifiability import DEFAULT_ENCODER
+
+    from torchrl_domino.training.config_checks import compose_config
+
+    assert compose_config(["logger=none"]).encoder.architecture == DEFAULT_ENCODER
 
 
 def test_identifiability_variants_apply_where_they_mean_something_and_name_their_runs(tmp_path):
@@ -144,5 +154,5 @@ def test_identifiability_variants_apply_where_they_mean_something_and_name_their
     paths = {result_path(tmp_path, r).parent.name for r in planned_runs(args) if r.method == "domino"}
     names = {"domino-set-3000", "domino-set-3000-infonce_weight=0.3", "domino-set-3000-history_len=30"}
     assert paths == names
-    with pytest.raises(SystemExit, match="'temperature' is not allowed; choose from history_len"):
+    with pytest.raises(SystemExit, match="'temperature' is not allowed; choose from episodes_per_setting, "):
         parse_variant("temperature=1")

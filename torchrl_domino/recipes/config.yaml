@@ -5,7 +5,7 @@
 defaults:
   - _self_
   - env: pendulum_m_l
-  - encoder: mlp
+  - encoder: set      # the per-transition, pooled g_phi (docs/components.md); encoder=mlp is the paper's
   - dynamics: mlp
   - loss: domino
   - planner: cem

@@ -4,6 +4,6 @@
 #   python -m torchrl_domino.train recipe=ppo_domino env=cartpole_swingup_f_l
 defaults:
   - override /loss: domino
-  - override /encoder: mlp
+  - override /encoder: set
   - override /algo: ppo
   - override /budget: paper

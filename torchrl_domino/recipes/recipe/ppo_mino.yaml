@@ -4,6 +4,6 @@
 #   python -m torchrl_domino.train recipe=ppo_mino env=cartpole_swingup_f_l
 defaults:
   - override /loss: mino
-  - override /encoder: mlp
+  - override /encoder: set
   - override /algo: ppo
   - override /budget: paper

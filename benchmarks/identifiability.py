@@ -490,10 +490,11 @@ def summary_lines(results: list[dict]) -> list[str]:
         domino = [r for r in rows if r["method"] == "domino"]
         if not domino:
             continue
-        longest = max(r["steps"] for r in domino)
         encoders = [r["encoder"] for r in domino]
         encoder = DEFAULT_ENCODER if DEFAULT_ENCODER in encoders else encoders[0]
-        domino = [r for r in domino if r["steps"] == longest and r["encoder"] == encoder]
+        domino = [r for r in domino if r["encoder"] == encoder]
+        longest = max(r["steps"] for r in domino)
+        domino = [r for r in domino if r["steps"] == longest]
         names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
         for name in names:
             min_r2 = min(min_r2, sum(best_r2(r, name, "held_out") for r in domino) / len(domino))

@@ -123,7 +123,7 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
     assert summary_lines(results) == ["\nmin_r2_train=0.720", "min_gap_closed=0.750"]  # (1 - .4) / (1 - .2)
     variant = {**run("domino", 0.99, 0.99, 0.2), "variant": {"infonce_weight": 0.3}}
     assert summary_lines([*results, variant]) == summary_lines(results)  # the presets' defaults only
-    flat = run("domino", 0.99, 0.99, 0.2, encoder="mlp")
+    flat = run("domino", 0.99, 0.99, 0.2, encoder="mlp", steps=12000)  # longer, but not the default
     assert summary_lines([*results, flat]) == summary_lines(results)  # the recipes' default encoder
 
 

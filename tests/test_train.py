@@ -79,6 +79,8 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     assert summary["commit"] is None or len(summary["commit"].split("+")[0]) == 40  # what made the run
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
+    last_scalars = summary["history"][-1]["scalars"]
+    assert all(last_scalars[f"time/{phase}"] > 0 for phase in ("collect", "train", "evaluate"))
     test_rows = [r for r in summary["history"][-1]["results"] if r["split"] == "test"]
     assert len(test_rows) == 2 and all(r["episode_len"] == 20 for r in test_rows)
 

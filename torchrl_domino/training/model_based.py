@@ -275,10 +275,15 @@ class ModelBasedTrainer:
         return [SettingResult(**row) for row in last]
 
     def _iteration(self, iteration: int) -> tuple[dict[str, float], list[SettingResult]]:
+        """Collect, train, evaluate; the scalars include each phase's wall-clock (``time/<phase>``)."""
+        clock = time.perf_counter()
         scalars = self._collect(iteration)
+        scalars["time/collect"], clock = time.perf_counter() - clock, time.perf_counter()
         fit_normalizers(self.model, self.buffer[: len(self.buffer)], self.env_factory.history_len)
         scalars.update(self._train_epochs(iteration))
+        scalars["time/train"], clock = time.perf_counter() - clock, time.perf_counter()
         results = self._evaluate(iteration)
+        scalars["time/evaluate"] = time.perf_counter() - clock
         scalars.update(summarize(results))
         return scalars, results
 

@@ -443,14 +443,14 @@ def report(results: list[dict]) -> list[str]:
         header = ["method", "encoder", "steps", "seeds"]
         header += [f"{n} R² train / test" for n in names if n not in CATEGORICAL]
         header += [f"{n} accuracy" for n in names if n in CATEGORICAL]
-        header += ["test 1-step (t<H / t≥H)", "test 5-step (t<H / t≥H)"]
+        header += ["test 1-step (t<H / t≥H)", "test 5-step (t<H / t≥H)", "‖∇_φ L_NCE‖ / ‖∇_φ L_pred‖"]
         lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         groups: dict[tuple, list[dict]] = {}
         for r in rows:
-            name = variant_name(r.get("variant", {}))
-            groups.setdefault((r["method"], name, r["encoder"], r["steps"]), []).append(r)
-        for (method, name, encoder, steps), runs in groups.items():
-            cells = [f"{method} ({name})" if name else method, encoder, str(steps), str(len(runs))]
+            variant = variant_name(r.get("variant", {}))
+            groups.setdefault((r["method"], variant, r["encoder"], r["steps"]), []).append(r)
+        for (method, variant, encoder, steps), runs in groups.items():
+            cells = [f"{method} ({variant})" if variant else method, encoder, str(steps), str(len(runs))]
             for name in names:
                 if name in CATEGORICAL:
                     values = [r.get("probes", {}).get("accuracy", {}).get(name, math.nan) for r in runs]
@@ -466,6 +466,7 @@ def report(results: list[dict]) -> list[str]:
                 start = sum(r["prediction"]["start"][metric] for r in runs) / len(runs)
                 rest = sum(r["prediction"]["rest"][metric] for r in runs) / len(runs)
                 cells.append(f"{start:.4g} / {rest:.4g}")
+            cells.append(gradient_balance(runs))
             lines.append("| " + " | ".join(cells) + " |")
         matrices = [r for r in rows if "per_head" in r.get("probes", {}) and r["method"].startswith("domino")]
         for r in matrices:
@@ -479,6 +480,16 @@ def report(results: list[dict]) -> list[str]:
             )
     lines += summary_lines(results)
     return lines
+
+
+def gradient_balance(runs: list[dict]) -> str:
+    """The encoder's gradient norms from each loss over the last 10 % of training, ``"—"`` without both."""
+    losses = [r.get("last_losses", {}) for r in runs]
+    if not all("grad_norm_infonce" in last and "grad_norm_prediction" in last for last in losses):
+        return "—"
+    nce = sum(last["grad_norm_infonce"] for last in losses) / len(losses)
+    prediction = sum(last["grad_norm_prediction"] for last in losses) / len(losses)
+    return f"{nce:.3g} / {prediction:.3g}"
 
 
 def summary_lines(results: list[dict]) -> list[str]:

@@ -454,7 +454,7 @@ def report(results: list[dict]) -> list[str]:
             for name in names:
                 if name in CATEGORICAL:
                     values = [r.get("probes", {}).get("accuracy", {}).get(name, math.nan) for r in runs]
-                    cells.append(f"{sum(values) / len(values):.2f}")
+                    cells.append("—" if "probes" not in runs[0] else f"{sum(values) / len(values):.2f}")
                 else:
                     train_r2 = sum(best_r2(r, name, "held_out") for r in runs) / len(runs)
                     test_r2 = sum(best_r2(r, name, "test") for r in runs) / len(runs)

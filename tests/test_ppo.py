@@ -31,7 +31,8 @@ def model_based_run(tmp_path_factory) -> Path:
 @pytest.mark.parametrize(
     ("overrides", "label"),
     [
-        (["recipe=ppo_domino"], "ppo+domino"),  # the encoder is pre-trained before PPO
+        (["recipe=ppo_domino"], "ppo+domino"),  # the encoder (set) is pre-trained before PPO
+        (["recipe=ppo_domino", "encoder=mlp"], "ppo+domino"),  # the paper's flat encoder, likewise
         (["recipe=ppo_none"], "ppo+none"),  # plain PPO
         ([], "ppo+run-encoder"),  # encoder=<run_dir>, filled in below
     ],

@@ -129,6 +129,17 @@ def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, t
     assert not checkpoint_path(run_dir).exists()
 
 
+@pytest.mark.parametrize("encoder", ["set", "mlp"])
+def test_both_encoder_architectures_train_in_the_model_based_recipe(encoder, tmp_path):
+    cfg = compose_config(["budget=smoke", "logger=none", "progress=false", f"encoder={encoder}"])
+    trainer = build_trainer(cfg, tmp_path)
+    trainer.train()
+    body = {"set": "SetHistoryBody", "mlp": "FlatHistoryBody"}[encoder]
+    assert trainer.model.context_encoder.architecture == encoder
+    assert type(trainer.model.trajectory_encoder.module.body).__name__ == body  # h_w follows g_phi
+    assert trainer.counters.iteration == 3
+
+
 ENVS = ["pendulum_m_l", "cartpole_swingup_f_l", "halfcheetah_m_d", "ant_m_d", "slim_humanoid_m_d",
         "hopper_m_d", "crippled_ant_m_d", "crippled_halfcheetah_m_d"]  # fmt: skip
 

@@ -1,5 +1,6 @@
 # @package _global_
-# A reduced budget for 2 CPU cores: about three minutes on Pendulum-m-l (docs/results.md has the timings).
+# A reduced budget for 2 CPU cores: minutes on Pendulum-m-l (2 min 44 s with encoder=mlp alone; about 11
+# min with the default set encoder beside another job: README.md, docs/results.md).
 # Fewer iterations, trajectories and epochs (with a larger learning rate to match), shorter and smaller
 # CEM rounds in bfloat16, and two train settings evaluated beside all the test settings.
 algo:

@@ -22,8 +22,9 @@ algo:
   eval_every: 10000          # frames between evaluations (App. D.2)
   eval_train_settings: 8
   eval_test_settings: null
-# The pre-training stage, used with a trainable encoder (set, mlp): fits the loss preset's encoder on random episodes of
-# the train settings before PPO starts (encoder=<run_dir> loads one instead, encoder=none skips it).
+# The pre-training stage, used with a trainable encoder (set, mlp): fits the loss preset's encoder on
+# random episodes of the train settings before PPO starts (encoder=<run_dir> loads one instead,
+# encoder=none skips it).
 pretrain:
   _target_: torchrl_domino.training.EncoderPretraining
   episodes: 20

@@ -114,7 +114,7 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
         (["planner.adaptive=1"], "planner.adaptive=1 has type int; expected bool"),
         (["env.env_id=domino_envs/Walker-v0", "logger=none"], "unknown env id 'domino_envs/Walker-v0'"),
         (["env.episode_len=12", "logger=none"], "env.episode_len=12 is too short for one training window"),
-        (["algo.trajectories_per_iteration=5", "logger=none"], "must be a multiple of env.num_workers=2"),
+        (["algo.interim_eval_test_settings=0", "logger=none"], "algo.interim_eval_test_settings=0 must be a positive int"),
         (["resume=/nonexistent/run"], "resume=/nonexistent/run: no /nonexistent/run/.hydra/overrides.yaml"),
     ],
 )
@@ -160,7 +160,7 @@ def test_the_smoke_budget_runs_on_every_env(env, seed, tmp_path):
 
 
 def test_a_preset_without_infonce_needs_no_negatives_and_one_with_it_is_refused(tmp_path, monkeypatch):
-    one_trajectory = ["budget=smoke", "logger=none", "progress=false", "env.num_workers=1"]
+    one_trajectory = ["budget=smoke", "logger=none", "progress=false"]
     one_trajectory.append("algo.trajectories_per_iteration=1")  # a single setting per iteration
     cfg = compose_config(["loss=tmcl", *one_trajectory, "algo.iterations=1"])
     trainer = build_trainer(cfg, tmp_path)
@@ -323,3 +323,36 @@ def test_a_run_that_finds_a_checkpoint_in_its_hydra_dir_keeps_its_own_hydra_file
     claim_run_dir(tmp_path, overwrite=True, ignore=HYDRA_FILES)
     assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra"]
     assert (tmp_path / ".hydra" / "overrides.yaml").is_file()
+
+
+def test_the_planner_plans_every_trajectory_in_one_call_and_interim_evaluations_are_smaller(tmp_path):
+    cfg = compose_config(
+        [
+            "budget=smoke",
+            "logger=none",
+            "progress=false",
+            "algo.trajectories_per_iteration=4",
+            "algo.interim_eval_train_settings=1",
+            "algo.interim_eval_test_settings=1",
+            "algo.eval_train_settings=2",
+            "algo.eval_test_settings=3",
+        ]
+    )
+    trainer = build_trainer(cfg, tmp_path)
+    batch_sizes = []
+    plan = trainer.planner.plan
+
+    def recording_plan(obs, *args, **kwargs):
+        batch_sizes.append(obs.shape[0])
+        return plan(obs, *args, **kwargs)
+
+    trainer.planner.plan = recording_plan
+    trainer.train()
+    # Iteration 0 collects at random; the planner collects in iterations 1 and 2 (4 envs a call; the
+    # Collector may add a call of its own at construction) and evaluates 1 + 1, 1 + 1, then 2 + 3.
+    steps = cfg.env.episode_len
+    assert set(batch_sizes) == {2, 4, 5}
+    assert batch_sizes.count(2) == 2 * steps and batch_sizes.count(5) == steps
+    assert batch_sizes.count(4) >= 2 * steps
+    splits = [[row["split"] for row in entry["results"]] for entry in trainer.counters.history]
+    assert splits == [["train", "test"], ["train", "test"], ["train", "train", "test", "test", "test"]]

@@ -2,9 +2,11 @@
 evaluation.
 
 Every env is ``GymEnv`` → ``ConfounderSampler`` → ``DoubleToFloat`` → ``HistoryStack`` (the flow of
-``docs/architecture.md``). Collection runs the copies in a ``ParallelEnv`` so both cores step physics;
-evaluation runs one copy per evaluated setting in a ``SerialEnv`` (the planner, not the physics, is the
-cost there, and a process per setting would cost more memory than it saves time).
+``docs/architecture.md``). The model-free recipe collects with copies in a ``ParallelEnv`` so both
+cores step physics. Where the CEM planner acts, it is the cost, not the physics: model-based collection
+runs one copy per trajectory of an iteration in a ``SerialEnv``, and evaluation one copy per evaluated
+setting, so that each planner call plans every env at once (a batch of B envs costs far less than B
+calls, ``docs/performance.md``; a process per env would cost more memory than it saves time).
 """
 
 from __future__ import annotations
@@ -71,6 +73,23 @@ def make_collection_env(
     )
 
 
+def make_planning_env(
+    env_id: str, episode_len: int, history_len: int, num_envs: int, split: str = "train"
+) -> SerialEnv:
+    """``num_envs`` copies in one ``SerialEnv`` (``batch_size == [num_envs]``), drawing random settings
+    of ``split``; copy ``i`` holds ``settings_shard=(i, num_envs)``, so one
+    :func:`~torchrl_domino.transforms.schedule_settings` call gives copy ``i`` entries ``i, i + num_envs,
+    …`` of the schedule. A planner policy plans all of them in one call."""
+    check_positive_ints(num_envs=num_envs)
+    return SerialEnv(
+        num_envs,
+        [
+            partial(_make_worker_env, env_id, episode_len, history_len, split, (i, num_envs))
+            for i in range(num_envs)
+        ],
+    )
+
+
 def make_evaluation_env(
     env_id: str, episode_len: int, history_len: int, settings: Sequence[Mapping[str, float]]
 ) -> SerialEnv:
@@ -97,7 +116,7 @@ class DominoEnvFactory:
         env_id: one of ``domino_envs.ENV_IDS``.
         episode_len: steps per episode (the model-based recipe collects 200-step trajectories).
         history_len: H_past of ``HistoryStack`` (the encoder's).
-        num_workers: ``ParallelEnv`` workers for collection (one per core).
+        num_workers: ``ParallelEnv`` workers for the model-free recipe's collection (one per core).
     """
 
     env_id: str
@@ -113,6 +132,9 @@ class DominoEnvFactory:
 
     def collection_env(self, split: str = "train") -> EnvBase:
         return make_collection_env(self.env_id, self.episode_len, self.history_len, self.num_workers, split)
+
+    def planning_env(self, num_envs: int, split: str = "train") -> SerialEnv:
+        return make_planning_env(self.env_id, self.episode_len, self.history_len, num_envs, split)
 
     def evaluation_env(self, settings: Sequence[Mapping[str, float]]) -> SerialEnv:
         return make_evaluation_env(self.env_id, self.episode_len, self.history_len, settings)

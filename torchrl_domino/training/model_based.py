@@ -3,14 +3,16 @@
 Each iteration (paper App. B, Alg. 1; App. D.1):
 
 1. **collect** ``trajectories_per_iteration`` episodes of ``episode_len`` steps under random train
-   settings, through a TorchRL ``Collector`` over the batched env: random actions in iteration 0, the
-   CEM planner afterwards;
+   settings, through a TorchRL ``Collector`` over one env per trajectory (batched, so the CEM planner
+   plans every trajectory of the iteration in one call): random actions in iteration 0, the planner
+   afterwards;
 2. **store** them in a ``TensorDictReplayBuffer`` (``setting_id``, ``confounders`` and globally unique
    ``("collector", "traj_ids")`` kept; histories are rebuilt from the stored steps when sampling);
 3. **train** the encoder and the dynamics for ``epochs`` passes over the buffer, in Algorithm 1's order:
    an encoder step on L_NCE, then a step of encoder and dynamics on L_pred;
 4. **evaluate** the planner on a spread of train settings and on every test setting: return, one-step
-   and multi-step prediction error;
+   and multi-step prediction error (iterations before the last may evaluate fewer settings, for
+   speed: ``interim_eval_train_settings``/``interim_eval_test_settings``);
 5. **checkpoint** everything (see :mod:`~torchrl_domino.training.checkpoint`), then log.
 """
 
@@ -74,6 +76,7 @@ def _check_budget(
     future_len: int,
     episodes_per_setting: int,
     contrastive: bool,
+    eval_counts: dict[str, int | None],
 ) -> None:
     """One-line errors for budgets the loop cannot run, before any env or model work starts."""
     check_positive_ints(
@@ -83,6 +86,7 @@ def _check_budget(
         epochs=epochs,
         future_len=future_len,
         episodes_per_setting=episodes_per_setting,
+        **{name: count for name, count in eval_counts.items() if count is not None},  # None: all
     )
     window = env_factory.history_len + future_len
     if env_factory.episode_len < window:
@@ -93,11 +97,6 @@ def _check_budget(
     if contrastive:
         check_contrastive_collection(
             "algo.trajectories_per_iteration", trajectories_per_iteration, episodes_per_setting
-        )
-    if trajectories_per_iteration % env_factory.num_workers:
-        raise ValueError(
-            f"algo.trajectories_per_iteration={trajectories_per_iteration} must be a multiple of "
-            f"env.num_workers={env_factory.num_workers} (each worker collects whole episodes)"
         )
 
 
@@ -127,6 +126,10 @@ class ModelBasedTrainer:
             episode starts too, which the planner acts on; ``history_len`` is the paper's rule.
         eval_train_settings: how many train settings to evaluate (spread evenly; ``None``: all).
         eval_test_settings: how many test settings to evaluate (``None``: all).
+        interim_eval_train_settings, interim_eval_test_settings: the same, for the iterations before
+            the last (``None``: as many as the last). Evaluation plans every setting's episode, so
+            on the paper's budget evaluating all 24 settings every iteration costs more than
+            collecting; the last iteration always evaluates the full set.
         prediction_horizon: steps of the multi-step prediction error (H_future).
         collect_chunk: steps per env and collector batch (the progress bar's granularity).
         progress: show tqdm bars.
@@ -152,6 +155,8 @@ class ModelBasedTrainer:
         min_history: int = 0,
         eval_train_settings: int | None = 8,
         eval_test_settings: int | None = None,
+        interim_eval_train_settings: int | None = None,
+        interim_eval_test_settings: int | None = None,
         prediction_horizon: int = 5,
         collect_chunk: int = 50,
         progress: bool = True,
@@ -165,6 +170,12 @@ class ModelBasedTrainer:
             future_len,
             episodes_per_setting,
             contrastive,
+            {
+                "eval_train_settings": eval_train_settings,
+                "eval_test_settings": eval_test_settings,
+                "interim_eval_train_settings": interim_eval_train_settings,
+                "interim_eval_test_settings": interim_eval_test_settings,
+            },
         )
         self.model = context_model
         self.env_factory = env_factory
@@ -211,10 +222,18 @@ class ModelBasedTrainer:
             min_history=min_history,
         )
         self.updater = ContextModelUpdater(context_model, lr)
-        self._train_settings = evaluation_settings(info.confounder_space, "train", eval_train_settings)
-        self._test_settings = evaluation_settings(info.confounder_space, "test", eval_test_settings)
+        space = info.confounder_space
+        final = {
+            "train": evaluation_settings(space, "train", eval_train_settings),
+            "test": evaluation_settings(space, "test", eval_test_settings),
+        }
+        interim = {
+            split: final[split] if count is None else evaluation_settings(space, split, count)
+            for split, count in (("train", interim_eval_train_settings), ("test", interim_eval_test_settings))
+        }
+        self._eval_settings = {"final": final, "interim": interim}
         self._collection_env: EnvBase | None = None
-        self._evaluation_env: EnvBase | None = None
+        self._evaluation_envs: dict[str, EnvBase] = {}
 
     # -- state ---------------------------------------------------------------------------------------
     def _modules(self) -> dict[str, torch.nn.Module]:
@@ -343,10 +362,12 @@ class ModelBasedTrainer:
         return scalars
 
     def _evaluate(self, iteration: int) -> list[SettingResult]:
-        env = self._evaluation_env_built()
+        which = "final" if iteration == self.iterations - 1 else "interim"
+        settings = self._eval_settings[which]
+        env = self._evaluation_env_built(which)
         env.set_seed(self.seed + 1_000_003)  # the same initial states at every iteration
         self.planner.reset_plans()
-        split_of = ["train"] * len(self._train_settings) + ["test"] * len(self._test_settings)
+        split_of = ["train"] * len(settings["train"]) + ["test"] * len(settings["test"])
         selector = self.planner.select_heads if self.planner.adaptive else None
         results = evaluate_settings(
             env,
@@ -370,16 +391,18 @@ class ModelBasedTrainer:
 
     def _collection_env_built(self) -> EnvBase:
         if self._collection_env is None:
-            self._collection_env = self.env_factory.collection_env("train")
+            self._collection_env = self.env_factory.planning_env(self.trajectories_per_iteration, "train")
         return self._collection_env
 
-    def _evaluation_env_built(self) -> EnvBase:
-        if self._evaluation_env is None:
-            self._evaluation_env = self.env_factory.evaluation_env(self._train_settings + self._test_settings)
-        return self._evaluation_env
+    def _evaluation_env_built(self, which: str) -> EnvBase:
+        if which not in self._evaluation_envs:
+            settings = self._eval_settings[which]
+            self._evaluation_envs[which] = self.env_factory.evaluation_env(settings["train"] + settings["test"])
+        return self._evaluation_envs[which]
 
     def close(self) -> None:
-        for env in (self._collection_env, self._evaluation_env):
+        for env in (self._collection_env, *self._evaluation_envs.values()):
             if env is not None and not env.is_closed:
                 env.close()
-        self._collection_env = self._evaluation_env = None
+        self._collection_env = None
+        self._evaluation_envs = {}

@@ -13,5 +13,7 @@ episodes_per_setting: 2    # episodes per drawn setting (drawn without replaceme
 min_history: 0             # anchors from an episode's first step on (masked histories); 10: the paper's rule
 eval_train_settings: 8     # train settings evaluated, spread evenly (null: all)
 eval_test_settings: null   # test settings evaluated (null: all of them)
+interim_eval_train_settings: 2  # before the last iteration (null: as at the last): evaluation plans
+interim_eval_test_settings: 4   # every setting's episode, and 24 settings cost more than collecting
 prediction_horizon: 5      # steps of the multi-step prediction error
 collect_chunk: 50          # steps per env and collector batch

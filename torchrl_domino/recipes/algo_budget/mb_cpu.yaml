@@ -9,6 +9,8 @@ algo:
   epochs: 20
   lr: 1.0e-3
   eval_train_settings: 2
+  interim_eval_train_settings: null  # every iteration evaluates the same settings
+  interim_eval_test_settings: null
 planner:
   horizon: 15
   population: 100

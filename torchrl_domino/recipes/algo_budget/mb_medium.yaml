@@ -8,6 +8,8 @@ algo:
   epochs: 20
   lr: 1.0e-3
   eval_train_settings: 4
+  interim_eval_train_settings: null  # every iteration evaluates the same settings
+  interim_eval_test_settings: null
 planner:
   horizon: 20
   population: 100

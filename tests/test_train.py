@@ -114,7 +114,10 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
         (["planner.adaptive=1"], "planner.adaptive=1 has type int; expected bool"),
         (["env.env_id=domino_envs/Walker-v0", "logger=none"], "unknown env id 'domino_envs/Walker-v0'"),
         (["env.episode_len=12", "logger=none"], "env.episode_len=12 is too short for one training window"),
-        (["algo.interim_eval_test_settings=0", "logger=none"], "algo.interim_eval_test_settings=0 must be a positive int"),
+        (
+            ["algo.interim_eval_test_settings=0", "logger=none"],
+            "algo.interim_eval_test_settings=0 must be a positive int",
+        ),
         (["resume=/nonexistent/run"], "resume=/nonexistent/run: no /nonexistent/run/.hydra/overrides.yaml"),
     ],
 )

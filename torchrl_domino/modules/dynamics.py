@@ -82,7 +82,9 @@ class DynamicsCore(nn.Module):
         if self.context_mode == "heads":
             context = context.expand(*features.shape[:-1], context.shape[-1])
             features = torch.cat([features, context], dim=-1)
-        out = self.heads(features).unflatten(-1, (self.num_heads, 2, self.obs_dim))
+        # float32 out of the last matmul: under bfloat16 autocast the log-variance clamp and the
+        # losses keep their precision (a no-op in float32)
+        out = self.heads(features).float().unflatten(-1, (self.num_heads, 2, self.obs_dim))
         mean, raw_log_var = out.unbind(-2)
         return mean, soft_clamp_log_var(raw_log_var, self.min_log_var, self.max_log_var)
 

@@ -67,7 +67,7 @@ class PairwiseGaussianCritic(nn.Module):
         """``query`` ``[B, P, m]`` (c_i of each pair) -> mean and log-variance of c_j, ``[B, P, m]``."""
         pair_code = torch.eye(self.pairs.shape[0], dtype=query.dtype, device=query.device)
         pair_code = pair_code.expand(*query.shape[:-1], -1)
-        mean, log_var = self.net(torch.cat([query, pair_code], dim=-1)).chunk(2, dim=-1)
+        mean, log_var = self.net(torch.cat([query, pair_code], dim=-1)).float().chunk(2, dim=-1)
         # sigma >= e^-2 on the unit sphere: a confident critic cannot blow the estimate up by 1e4
         return mean, log_var.clamp(-4.0, 4.0)
 

@@ -12,11 +12,14 @@ from torch import Tensor
 def cosine_critic(query: Tensor, keys: Tensor, temperature: float) -> Tensor:
     """``ψ(q, k) = cos(q, k) / τ``: "cosine similarity ... by dot product after normalization" (Sec. 4.2).
 
-    ``query [..., m]``, ``keys [..., K, m]`` -> ``[..., K]``.
+    ``query [..., m]``, ``keys [..., K, m]`` -> ``[..., K]``, in float32 whatever the inputs' dtype and
+    any autocast: at DOMINO's τ = 0.004 a bfloat16 cosine (3 significant digits) would move a logit by
+    about one nat.
     """
-    query = F.normalize(query, dim=-1)
-    keys = F.normalize(keys, dim=-1)
-    return (keys @ query.unsqueeze(-1)).squeeze(-1) / temperature
+    with torch.autocast(query.device.type, enabled=False):
+        query = F.normalize(query.float(), dim=-1)
+        keys = F.normalize(keys.float(), dim=-1)
+        return (keys @ query.unsqueeze(-1)).squeeze(-1) / temperature
 
 
 def info_nce(query: Tensor, positive: Tensor, negatives: Tensor, temperature: float) -> Tensor:
@@ -51,6 +54,8 @@ def info_nce(query: Tensor, positive: Tensor, negatives: Tensor, temperature: fl
 def gaussian_nll(mean: Tensor, log_var: Tensor, target: Tensor) -> Tensor:
     """Negative log-likelihood of ``target`` under ``N(mean, exp(log_var))``, without the constant.
 
-    ``((mean − target)² e^{−log_var} + log_var) / 2``, elementwise (broadcasting ``target``).
+    ``((mean − target)² e^{−log_var} + log_var) / 2``, elementwise (broadcasting ``target``), in
+    float32 (a network run under bfloat16 autocast hands in bfloat16 predictions).
     """
+    mean, log_var, target = mean.float(), log_var.float(), target.float()
     return 0.5 * ((mean - target).pow(2) * torch.exp(-log_var) + log_var)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
-from torch import Tensor
+from torch import Tensor, nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import _reduce
 
@@ -105,20 +106,30 @@ class DecomposedInfoNCELoss(LossModule):
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 
-    def _encode_context(self, tensordict: TensorDictBase, key: str) -> Tensor:
-        history = tensordict.get(getattr(self.tensor_keys, key))
-        mask = tensordict.get(getattr(self.tensor_keys, f"{key}_mask"))
-        return self.context_encoder.module(history, mask)
+    def _encode(self, encoder: nn.Module, tensordict: TensorDictBase, names: Sequence[str]) -> list[Tensor]:
+        """``encoder.module`` on the histories at ``names`` (``[*S_k, L, D]`` each), all in one call.
 
-    def _encode_segments(self, tensordict: TensorDictBase, key: str) -> Tensor:
-        segment = tensordict.get(getattr(self.tensor_keys, key))
-        mask = tensordict.get(getattr(self.tensor_keys, f"{key}_mask"))
-        return self.trajectory_encoder.module(segment, mask)
+        One call of B + B + B·(K−1) rows instead of three: one matmul per layer instead of three (the
+        same math; the step is faster than the three calls, docs/performance.md). Returns each entry's
+        output ``[*S_k, *out]``.
+        """
+        histories = [tensordict.get(getattr(self.tensor_keys, name)) for name in names]
+        masks = [tensordict.get(getattr(self.tensor_keys, f"{name}_mask")) for name in names]
+        if len(names) == 1:
+            return [encoder.module(histories[0], masks[0])]
+        flat = encoder.module(
+            torch.cat([h.reshape(-1, *h.shape[-2:]) for h in histories]),
+            torch.cat([m.reshape(-1, m.shape[-1]) for m in masks]),
+        )
+        sizes = [h.shape[:-2].numel() for h in histories]
+        return [
+            out.reshape(*h.shape[:-2], *out.shape[1:])
+            for out, h in zip(flat.split(sizes), histories, strict=True)
+        ]
 
-    def context_trajectory_terms(self, context: Tensor, tensordict: TensorDictBase) -> Tensor:
-        """``I_NCE(c_i; T)`` per sample and head, ``[B, N]`` (Eq. 7)."""
-        positive = self._encode_segments(tensordict, "positive")  # [B, m]
-        negatives = self._encode_segments(tensordict, "negatives")  # [B, K-1, m]
+    def trajectory_terms(self, context: Tensor, positive: Tensor, negatives: Tensor) -> Tensor:
+        """``I_NCE(c_i; T)`` per sample and head, ``[B, N]`` (Eq. 7), from ``context`` ``[B, N, m]``
+        and the embeddings ``h_w(τ⁺)`` ``[B, m]`` and ``h_w(τ⁻)`` ``[B, K-1, m]``."""
         batch, num_contexts, dim = context.shape
         return info_nce(
             context,
@@ -127,10 +138,9 @@ class DecomposedInfoNCELoss(LossModule):
             self.trajectory_temperature,
         )
 
-    def cross_context_terms(self, context: Tensor, tensordict: TensorDictBase) -> Tensor:
-        """``I_NCE(c_i; c_j)`` per sample, ``[B, N(i), N(j)]`` with a zero diagonal (Eq. 8)."""
-        same = self._encode_context(tensordict, "same_episode")  # [B, N, m]
-        others = self._encode_context(tensordict, "other_episodes")  # [B, K-1, N, m]
+    def cross_terms(self, context: Tensor, same: Tensor, others: Tensor) -> Tensor:
+        """``I_NCE(c_i; c_j)`` per sample, ``[B, N(i), N(j)]`` with a zero diagonal (Eq. 8), from
+        ``context`` and ``same`` ``[B, N, m]`` (c⁺, same episode) and ``others`` ``[B, K-1, N, m]``."""
         batch, num_contexts, dim = context.shape
         pairs = (batch, num_contexts, num_contexts)
         query = context.unsqueeze(2).expand(*pairs, dim)  # c_i
@@ -141,9 +151,29 @@ class DecomposedInfoNCELoss(LossModule):
         off_diagonal = ~torch.eye(num_contexts, dtype=torch.bool, device=cross.device)
         return cross * off_diagonal
 
+    def context_trajectory_terms(self, context: Tensor, tensordict: TensorDictBase) -> Tensor:
+        """:meth:`trajectory_terms` with the segments of ``tensordict`` encoded by h_w."""
+        positive, negatives = self._encode(self.trajectory_encoder, tensordict, ("positive", "negatives"))
+        return self.trajectory_terms(context, positive, negatives)
+
+    def cross_context_terms(self, context: Tensor, tensordict: TensorDictBase) -> Tensor:
+        """:meth:`cross_terms` with the histories of ``tensordict`` encoded by g_φ."""
+        same, others = self._encode(self.context_encoder, tensordict, ("same_episode", "other_episodes"))
+        return self.cross_terms(context, same, others)
+
+    def _needs_cross_histories(self, num_contexts: int) -> bool:
+        return num_contexts > 1 and self.cross_estimator in ("paper", "floor")
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        context = self._encode_context(tensordict, "history")  # [B, N, m]
-        trajectory = self.context_trajectory_terms(context, tensordict)  # [B, N]
+        num_contexts = getattr(self.context_encoder, "num_contexts", None)
+        if num_contexts is not None and self._needs_cross_histories(num_contexts):
+            names = ("history", "same_episode", "other_episodes")
+            context, same, others = self._encode(self.context_encoder, tensordict, names)
+        else:  # no cross histories to read (or an encoder that does not declare N: encode first)
+            (context,) = self._encode(self.context_encoder, tensordict, ("history",))
+            same = others = None
+        positive, negatives = self._encode(self.trajectory_encoder, tensordict, ("positive", "negatives"))
+        trajectory = self.trajectory_terms(context, positive, negatives)  # [B, N]
         num_candidates = tensordict.get(self.tensor_keys.negatives).shape[1] + 1
         per_sample = -trajectory.sum(-1)  # [B]
         out = {}
@@ -156,8 +186,12 @@ class DecomposedInfoNCELoss(LossModule):
             cross, critic_nll = club_terms(self.cross_critic, context)
             per_sample = per_sample + cross.sum((-2, -1))
             out["loss_cross_critic"] = _reduce(critic_nll, self.reduction)
-        elif context.shape[1] > 1 and self.cross_estimator != "none":
-            cross = self.cross_context_terms(context, tensordict)
+        elif self._needs_cross_histories(context.shape[1]):
+            cross = (
+                self.cross_context_terms(context, tensordict)
+                if same is None
+                else self.cross_terms(context, same, others)
+            )
             minimised = floored(cross) if self.cross_estimator == "floor" else cross
             per_sample = per_sample + minimised.sum((-2, -1))
         else:

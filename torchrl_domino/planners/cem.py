@@ -23,7 +23,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
+from torchrl_domino._checks import as_compute_dtype, check_positive_ints
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.modules.folded_dynamics import FoldedDynamics
 
@@ -39,16 +39,6 @@ class _FoldedStep:
 
     def __call__(self, state: Tensor, action: Tensor) -> Tensor:
         return self.folded(state.flatten(1, 2), action.flatten(1, 2)).view_as(state)
-
-
-def _as_dtype(dtype: torch.dtype | str | None) -> torch.dtype | None:
-    """``torch.bfloat16`` or its name ``"bfloat16"`` (what a YAML recipe can say)."""
-    if dtype is None or isinstance(dtype, torch.dtype):
-        return dtype
-    allowed = ("float32", "bfloat16", "float16")
-    if dtype not in allowed:
-        raise ValueError(f"compute_dtype={dtype!r} is not allowed; choose one of {allowed} or null")
-    return getattr(torch, dtype)
 
 
 class CEMPlanner(TensorDictModuleBase):
@@ -133,7 +123,7 @@ class CEMPlanner(TensorDictModuleBase):
         ensemble_size = getattr(dynamics, "ensemble_size", 1)
         self.num_particles = num_particles or (20 if ensemble_size > 1 else 1)
         self.adaptive, self.adaptive_window = adaptive, adaptive_window
-        self.compute_dtype = _as_dtype(compute_dtype)
+        self.compute_dtype = as_compute_dtype(compute_dtype)
         self.generator = generator
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)

@@ -3,12 +3,14 @@ encoder pre-training of the model-free recipe."""
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
+from torchrl_domino._checks import as_compute_dtype
 from torchrl_domino.objectives import ContextModel
 
 
@@ -25,10 +27,17 @@ class ContextModelUpdater:
     Args:
         model: the preset's parts.
         lr: α, for the encoders and the dynamics.
+        compute_dtype: e.g. ``torch.bfloat16`` (or ``"bfloat16"``) to run the forward passes under
+            autocast: about twice the speed on CPUs with bf16 matmuls (docs/performance.md). The
+            parameters, the optimizer state and the losses' math (the InfoNCE critics, the Gaussian
+            NLL) stay in float32. ``None``: the model's dtype.
     """
 
-    def __init__(self, model: ContextModel, lr: float) -> None:
+    def __init__(
+        self, model: ContextModel, lr: float, compute_dtype: torch.dtype | str | None = None
+    ) -> None:
         self.model = model
+        self.compute_dtype = as_compute_dtype(compute_dtype)
         infonce = model.loss.infonce_loss
         encoder_modules = (
             model.context_encoder,
@@ -36,8 +45,10 @@ class ContextModelUpdater:
             None if infonce is None else infonce.cross_critic,  # CLUB's critic, on its own loss
         )
         encoder_params = [p for module in encoder_modules if module is not None for p in module.parameters()]
-        self.encoder_optimizer = torch.optim.Adam(encoder_params, lr=lr) if encoder_params else None
-        self.dynamics_optimizer = torch.optim.Adam(model.dynamics.parameters(), lr=lr)
+        self.encoder_optimizer = (
+            torch.optim.Adam(encoder_params, lr=lr, fused=True) if encoder_params else None
+        )
+        self.dynamics_optimizer = torch.optim.Adam(model.dynamics.parameters(), lr=lr, fused=True)
         self._context_params = (
             [] if model.context_encoder is None else list(model.context_encoder.parameters())
         )
@@ -57,7 +68,8 @@ class ContextModelUpdater:
         loss = self.model.loss
         out: dict[str, float] = {}
         if loss.infonce_loss is not None:
-            terms = loss.infonce_loss(batch)
+            with self._autocast(batch):
+                terms = loss.infonce_loss(batch)
             infonce = loss.infonce_weight * terms["loss_infonce"]
             _check_finite("loss_infonce", infonce, where)
             total = infonce
@@ -73,7 +85,8 @@ class ContextModelUpdater:
             out["loss_infonce"] = float(infonce.detach())
             out["infonce_trajectory_sum"] = float(terms["infonce_trajectory"].sum())
             out["infonce_cross_sum"] = float(terms["infonce_cross_sum"])
-        prediction = loss.prediction_weight * loss.prediction_loss(batch)["loss_prediction"]
+        with self._autocast(batch):
+            prediction = loss.prediction_weight * loss.prediction_loss(batch)["loss_prediction"]
         _check_finite("loss_prediction", prediction, where)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad()
@@ -84,6 +97,12 @@ class ContextModelUpdater:
             optimizer.step()
         out["loss_prediction"] = float(prediction.detach())
         return out
+
+    def _autocast(self, batch: TensorDictBase) -> contextlib.AbstractContextManager:
+        if self.compute_dtype is None:
+            return contextlib.nullcontext()
+        device = batch.device.type if batch.device is not None else "cpu"
+        return torch.autocast(device, dtype=self.compute_dtype)
 
     def state_dict(self) -> dict[str, Any]:
         return {name: opt.state_dict() for name, opt in self.optimizers.items()}
@@ -100,4 +119,4 @@ def _check_finite(name: str, value: Tensor, where: str) -> None:
 
 def _grad_norm(parameters: list[torch.nn.Parameter]) -> float:
     grads = [p.grad for p in parameters if p.grad is not None]
-    return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads]))) if grads else 0.0
+    return float(torch.nn.utils.get_total_norm(grads)) if grads else 0.0  # one foreach kernel

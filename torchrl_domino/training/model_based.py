@@ -115,6 +115,9 @@ class ModelBasedTrainer:
         epochs: passes over the buffer per iteration (50); a pass is ``ceil(len(buffer) / batch_size)``
             gradient steps.
         batch_size, lr: Adam on both the encoders and the dynamics (128, 1e-4).
+        compute_dtype: the update's autocast dtype (``"bfloat16"``: about twice the speed on CPUs
+            with bf16 matmuls, float32 parameters and losses; ``None``: float32). See
+            :class:`~torchrl_domino.training.ContextModelUpdater`.
         num_negatives, future_len: K − 1 (15) and H_future (5) of the batches.
         episodes_per_setting: consecutive episodes of each drawn setting in an iteration's collection;
             the settings are drawn without replacement (see
@@ -149,6 +152,7 @@ class ModelBasedTrainer:
         epochs: int = 50,
         batch_size: int = 128,
         lr: float = 1e-4,
+        compute_dtype: str | None = None,
         num_negatives: int = 15,
         future_len: int = 5,
         episodes_per_setting: int = 1,
@@ -221,7 +225,7 @@ class ModelBasedTrainer:
             contrastive=contrastive,
             min_history=min_history,
         )
-        self.updater = ContextModelUpdater(context_model, lr)
+        self.updater = ContextModelUpdater(context_model, lr, compute_dtype)
         space = info.confounder_space
         final = {
             "train": evaluation_settings(space, "train", eval_train_settings),
@@ -397,7 +401,9 @@ class ModelBasedTrainer:
     def _evaluation_env_built(self, which: str) -> EnvBase:
         if which not in self._evaluation_envs:
             settings = self._eval_settings[which]
-            self._evaluation_envs[which] = self.env_factory.evaluation_env(settings["train"] + settings["test"])
+            self._evaluation_envs[which] = self.env_factory.evaluation_env(
+                settings["train"] + settings["test"]
+            )
         return self._evaluation_envs[which]
 
     def close(self) -> None:

@@ -25,16 +25,22 @@ data), scored with HalfCheetah's ``reward_fn`` (``domino_envs/HalfCheetah-m-d-v0
    FLOPs than this count (about 14 % fewer); the run prints that count and its efficiency too, for
    information only.
 
+5. ours alone at the B of the paper's budget (``PAPER_BATCHES``: 10, every trajectory of a collection
+   iteration in one call; 24, the last evaluation's 8 train + 16 test settings), against the bf16
+   matmul peak at the same rows, and the ceiling that exact Swish activations leave: the share of a
+   step they take beside the matmuls at their ``addmm(out=)`` speed (:func:`swish_share`).
+
 Each (contender, B) has its own planner instance, so our per-env warm start works as in use (most
 ``history_mask`` rows are valid: the envs are mid-episode). Every contender is warmed up, then the
 contenders run interleaved, round after round, and each reports the median of its per-call times
-(actions/s = B / median). The last two lines are ``ratio_vs_torchrl=<ours / TorchRL actions/s at
-B = 8>`` (ours = our fastest variant, named on the line above) and ``flop_efficiency=<ours' achieved
-GFLOP/s at B = 8 / measured fp32 peak>``; the B = 1 ratio (our fastest variant at B = 1) comes just
-before them.
+(actions/s = B / median). The last three lines are ``ratio_vs_torchrl=<ours / TorchRL actions/s at
+B = 8>`` (ours = our fastest variant, named on the line above), ``flop_efficiency=<ours' achieved
+GFLOP/s at B = 8 / measured fp32 peak>`` and ``bf16_peak_fraction=<ours-bf16's achieved GFLOP/s / the
+bf16 peak at the same rows, the lower of B = 10 and 24>``; the B = 1 ratio comes before them.
 
-    python benchmarks/planner.py            # ~2-3 min on the 2-core CPU
-    python benchmarks/planner.py --quick    # < 60 s, fewer rounds
+    python benchmarks/planner.py                  # ~4 min on the 2-core CPU
+    python benchmarks/planner.py --quick          # ~1.5 min, fewer rounds
+    python benchmarks/planner.py --device cuda    # on a GPU
 """
 
 from __future__ import annotations
@@ -64,13 +70,16 @@ OBS_DIM, ACT_DIM = 17, 6
 NUM_CONTEXTS, CONTEXT_DIM = 2, 10  # N, m: a 20-d context
 HISTORY_LEN = 10
 POPULATION, NUM_ELITES, ITERATIONS, HORIZON = 200, 50, 5, 30
-BATCHES = (1, 8)
+BATCHES = (1, 8)  # every contender
+# ours only: the envs one call plans on the paper's budget, in collection (one per trajectory of an
+# iteration) and in the last evaluation (8 train + 16 test settings)
+PAPER_BATCHES = (10, 24)
 
 
 # --------------------------------------------------------------------------- model, reward, inputs
 
 
-def build_dynamics(seed: int = 0) -> ContextualDynamics:
+def build_dynamics(seed: int = 0, device: torch.device | str = "cpu") -> ContextualDynamics:
     torch.manual_seed(seed)
     dynamics = ContextualDynamics(
         obs_dim=OBS_DIM,
@@ -84,7 +93,7 @@ def build_dynamics(seed: int = 0) -> ContextualDynamics:
     action = torch.rand(4096, ACT_DIM) * 2 - 1
     next_obs = obs + 0.1 * torch.randn(4096, OBS_DIM)
     dynamics.fit_normalizers(obs, action, next_obs)
-    return dynamics.eval().requires_grad_(False)
+    return dynamics.eval().requires_grad_(False).to(device)
 
 
 def linear_shapes(dynamics: ContextualDynamics) -> list[tuple[int, int]]:
@@ -96,6 +105,12 @@ def planning_flops(shapes: list[tuple[int, int]], batch: int) -> float:
     """Matmul FLOPs of one planning call: 2 · rows · Σ in·out per horizon step, × horizon × iterations."""
     rows = batch * POPULATION
     return 2.0 * rows * sum(i * o for i, o in shapes) * HORIZON * ITERATIONS
+
+
+def synchronize(device: torch.device) -> None:
+    """Waits for queued GPU work, so that a timer measures it (a no-op on the CPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 def cpu_times() -> list[int] | None:
@@ -125,7 +140,7 @@ def folded_flops(batch: int) -> float:
     return 2.0 * rows * per_row * HORIZON * ITERATIONS
 
 
-def make_inputs(batch: int, seed: int = 1) -> TensorDict:
+def make_inputs(batch: int, seed: int = 1, device: torch.device | str = "cpu") -> TensorDict:
     gen = torch.Generator().manual_seed(seed + batch)
     transition = 2 * OBS_DIM + ACT_DIM
     return TensorDict(
@@ -136,7 +151,7 @@ def make_inputs(batch: int, seed: int = 1) -> TensorDict:
             "history_mask": torch.rand(batch, HISTORY_LEN, generator=gen) < 0.8,
         },
         batch_size=[batch],
-    )
+    ).to(device)
 
 
 # --------------------------------------------------------------------------- TorchRL's side
@@ -185,8 +200,10 @@ class DynamicsModelEnv(ModelBasedEnvBase):
         return out
 
 
-def build_torchrl_planner(dynamics: ContextualDynamics, reward_fn: Callable) -> TorchRLCEMPlanner:
-    env = DynamicsModelEnv(dynamics, reward_fn)
+def build_torchrl_planner(
+    dynamics: ContextualDynamics, reward_fn: Callable, device: torch.device
+) -> TorchRLCEMPlanner:
+    env = DynamicsModelEnv(dynamics, reward_fn, device=str(device))
     return TorchRLCEMPlanner(
         env, planning_horizon=HORIZON, optim_steps=ITERATIONS, num_candidates=POPULATION, top_k=NUM_ELITES
     )
@@ -196,7 +213,7 @@ def build_torchrl_planner(dynamics: ContextualDynamics, reward_fn: Callable) -> 
 
 
 def build_our_planners(
-    dynamics: ContextualDynamics, reward_fn: Callable, quiet: bool = False
+    dynamics: ContextualDynamics, reward_fn: Callable, quiet: bool = False, device: torch.device | str = "cpu"
 ) -> dict[str, nn.Module]:
     """``{"fp32": planner, "bf16": planner}`` (bf16 only if the planner takes ``compute_dtype``)."""
     try:
@@ -219,7 +236,7 @@ def build_our_planners(
         planners["bf16"] = CEMPlanner(dynamics, reward_fn, compute_dtype=torch.bfloat16, **kwargs)
     elif not quiet:
         print("# our planner has no compute_dtype argument: fp32 only")
-    return planners
+    return {name: planner.to(device) for name, planner in planners.items()}
 
 
 # --------------------------------------------------------------------------- timing
@@ -230,9 +247,11 @@ def call_timer(planner: nn.Module, inputs: TensorDict) -> Callable[[], float]:
 
     def run() -> float:
         td = inputs.clone()
+        synchronize(inputs.device)
         start = time.perf_counter()
         with torch.no_grad():
             out = planner(td)
+        synchronize(inputs.device)
         elapsed = time.perf_counter() - start
         action = out["action"]
         if action.shape != (inputs.shape[0], ACT_DIM) or not torch.isfinite(action).all():
@@ -246,7 +265,7 @@ MATMUL_KINDS = ("linear", "addmm")
 
 
 def matmul_timer(
-    shapes: list[tuple[int, int]], rows: int, dtype: torch.dtype, kind: str, reps: int
+    shapes: list[tuple[int, int]], rows: int, dtype: torch.dtype, kind: str, reps: int, device: torch.device
 ) -> Callable[[], float]:
     """``reps`` passes of a chain of matmuls on the model's layer shapes; the timer returns GFLOP/s.
 
@@ -255,19 +274,20 @@ def matmul_timer(
     preallocated output (no allocation): usually the faster of the two, so the better "peak".
     """
     gen = torch.Generator().manual_seed(rows)
-    weights = [(torch.randn(o, i, generator=gen) * i**-0.5).to(dtype) for i, o in shapes]
-    biases = [torch.zeros(o, dtype=dtype) for _, o in shapes]
-    inputs = [torch.randn(rows, i, generator=gen).to(dtype) for i, _ in shapes]
+    weights = [(torch.randn(o, i, generator=gen) * i**-0.5).to(device, dtype) for i, o in shapes]
+    biases = [torch.zeros(o, dtype=dtype, device=device) for _, o in shapes]
+    inputs = [torch.randn(rows, i, generator=gen).to(device, dtype) for i, _ in shapes]
     flops = 2.0 * rows * sum(i * o for i, o in shapes) * reps
     if kind == "linear":
         layers = [(F.linear, x, w, b, None) for x, w, b in zip(inputs, weights, biases, strict=True)]
     else:
         layers = [
-            (torch.addmm, b, x, w.t().contiguous(), torch.empty(rows, w.shape[0], dtype=dtype))
+            (torch.addmm, b, x, w.t().contiguous(), torch.empty(rows, w.shape[0], dtype=dtype, device=device))
             for x, w, b in zip(inputs, weights, biases, strict=True)
         ]
 
     def run() -> float:
+        synchronize(device)
         start = time.perf_counter()
         for _ in range(reps):
             for fn, a, b, c, out in layers:
@@ -275,20 +295,53 @@ def matmul_timer(
                     fn(a, b, c)
                 else:
                     fn(a, b, c, out=out)
+        synchronize(device)
         return flops / (time.perf_counter() - start) / 1e9
 
     return run
 
 
-def peak_timers(shapes: list[tuple[int, int]]) -> dict[tuple[str, str, int], Callable[[], float]]:
+def peak_timers(
+    shapes: list[tuple[int, int]], batches: tuple[int, ...], device: torch.device
+) -> dict[tuple[str, str, int], Callable[[], float]]:
     """``(dtype name, kind, B) -> timer`` at rows = B · population, ~0.1 s a sample."""
     timers = {}
-    for batch in BATCHES:
+    for batch in batches:
         reps = max(1, 200 // batch)
         for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
             for kind in MATMUL_KINDS:
-                timers[name, kind, batch] = matmul_timer(shapes, batch * POPULATION, dtype, kind, reps)
+                timers[name, kind, batch] = matmul_timer(
+                    shapes, batch * POPULATION, dtype, kind, reps, device
+                )
     return timers
+
+
+def swish_share(shapes: list[tuple[int, int]], batch: int, device: torch.device, reps: int = 20) -> float:
+    """The share of a bf16 model step that its Swish activations take when the matmuls run at their
+    ``addmm(out=)`` speed: time(Swish) / (time(matmuls) + time(Swish)) at rows = B · population, one
+    Swish per hidden layer, in place, as the planner's folded path runs them. ``1 − share`` bounds the
+    fraction of the matmul peak a planner that computes the paper's Swish exactly can reach."""
+    rows = batch * POPULATION
+    gen = torch.Generator().manual_seed(batch)
+    hidden = [torch.randn(rows, o, generator=gen).to(device, torch.bfloat16) for _, o in shapes[:-1]]
+    matmuls = matmul_timer(shapes, rows, torch.bfloat16, "addmm", reps, device)
+    flops = 2.0 * rows * sum(i * o for i, o in shapes) * reps
+
+    def swish_seconds() -> float:
+        total = 0.0
+        for _ in range(reps):
+            fresh = [h.clone() for h in hidden]  # Swish applied again and again would drift to denormals
+            synchronize(device)
+            start = time.perf_counter()
+            for h in fresh:
+                F.silu(h, inplace=True)
+            synchronize(device)
+            total += time.perf_counter() - start
+        return total
+
+    matmul_seconds = statistics.median(flops / (matmuls() * 1e9) for _ in range(5))
+    swish = statistics.median(swish_seconds() for _ in range(5))
+    return swish / (matmul_seconds + swish)
 
 
 def main() -> None:
@@ -298,7 +351,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=2, help="untimed calls per contender first")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="3 rounds, 1 warm-up call: < 60 s")
+    parser.add_argument("--device", default="cpu", help="where the models and planners run (cpu, cuda)")
     args = parser.parse_args()
+    device = torch.device(args.device)
     if args.quick:
         args.rounds, args.b1_calls, args.warmup = 3, 2, 1
     torch.manual_seed(args.seed)
@@ -313,25 +368,25 @@ def main() -> None:
         f"obs={OBS_DIM} act={ACT_DIM} context={NUM_CONTEXTS}x{CONTEXT_DIM}; rounds={args.rounds}"
     )
 
-    dynamics = build_dynamics(args.seed)
+    dynamics = build_dynamics(args.seed, device)
     reward_fn = gym.make(ENV_ID).unwrapped.reward_fn
     shapes = linear_shapes(dynamics)
     print("layers (in, out): " + ", ".join(f"{i}->{o}" for i, o in shapes))
 
     # One planner per (contender, B), so that our per-env warm start behaves as in use.
     planners: dict[tuple[str, int], nn.Module] = {}
-    for batch in BATCHES:
-        planners["torchrl", batch] = build_torchrl_planner(dynamics, reward_fn)
-        for name, planner in build_our_planners(dynamics, reward_fn, quiet=batch > 1).items():
+    for batch in (*BATCHES, *PAPER_BATCHES):
+        if batch in BATCHES:
+            planners["torchrl", batch] = build_torchrl_planner(dynamics, reward_fn, device)
+        for name, planner in build_our_planners(dynamics, reward_fn, batch > 1, device).items():
             planners[f"ours-{name}", batch] = planner
     names = list(dict.fromkeys(name for name, _ in planners))
     runners: dict[tuple[str, int], Callable[[], float]] = {}
-    for batch in BATCHES:  # contenders of one B side by side, so they see the same machine
-        inputs = make_inputs(batch)
-        for name in names:
-            given = inputs.select("observation", "context") if name == "torchrl" else inputs
-            runners[name, batch] = call_timer(planners[name, batch], given)
-    peaks = peak_timers(shapes)
+    for key, planner in planners.items():  # contenders of one B side by side: the same machine
+        inputs = make_inputs(key[1], device=device)
+        given = inputs.select("observation", "context") if key[0] == "torchrl" else inputs
+        runners[key] = call_timer(planner, given)
+    peaks = peak_timers(shapes, (*BATCHES, *PAPER_BATCHES), device)
 
     for run in [*runners.values(), *peaks.values()]:
         for _ in range(args.warmup):
@@ -391,6 +446,20 @@ def main() -> None:
     print(f"ours = {best} (our fastest variant at B=8); flop_efficiency is against the fp32 peak")
     print(f"ratio_vs_torchrl={rate[best, 8] / rate['torchrl', 8]:.3f}")
     print(f"flop_efficiency={achieved[best, 8] / fp32_peak:.3f}")
+    # Against the bf16 matmul peak at the paper's B: the best bf16 median at the same rows.
+    if "ours-bf16" not in names:
+        print("bf16_peak_fraction=nan")
+        return
+    fractions = {}
+    for batch in PAPER_BATCHES:
+        bf16_at = max(value for (name, _, b), value in peak.items() if name == "bf16" and b == batch)
+        fractions[batch] = achieved["ours-bf16", batch] / bf16_at
+        ceiling = 1 - swish_share(shapes, batch, device)
+        print(
+            f"ours-bf16 at B={batch}: {achieved['ours-bf16', batch]:.1f} GFLOP/s of a {bf16_at:.1f} "
+            f"bf16 peak = {fractions[batch]:.3f}; exact Swish caps it at {ceiling:.3f} here"
+        )
+    print(f"bf16_peak_fraction={min(fractions.values()):.3f}  (the lower of B = {PAPER_BATCHES})")
 
 
 if __name__ == "__main__":

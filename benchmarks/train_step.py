@@ -279,6 +279,56 @@ def measure(env: str, encoder: str, rounds: int, warmup: int, seed: int) -> dict
     return {name: statistics.median(values) * 1e3 for name, values in times.items()}
 
 
+def slot_reuse(seed: int) -> None:
+    """How many of a batch's history slots are distinct stored transitions, at each paper iteration's
+    buffer size (10 · (k + 1) trajectories of 200 steps): what a set encoder that ran φ once per
+    distinct transition would save. Weighted by each iteration's gradient steps (50 epochs)."""
+    print("slot reuse (--slot-reuse): distinct stored transitions among a batch's valid history slots")
+    totals = {"g_phi": [0, 0], "h_w": [0, 0]}
+    parts = {
+        "g_phi": (keys.HISTORY, keys.SAME_EPISODE, keys.OTHER_EPISODES),
+        "h_w": (keys.POSITIVE, keys.NEGATIVES),
+    }
+    for k in range(10):
+        trajectories = 10 * (k + 1)
+        n = trajectories * STEPS
+        position = torch.arange(n, dtype=torch.float32).unsqueeze(-1)  # a slot's s carries its position
+        data = TensorDict(
+            {
+                keys.OBSERVATION: position,
+                keys.ACTION: torch.zeros(n, 1),
+                ("next", keys.OBSERVATION): position,
+                keys.TRAJ_IDS: torch.arange(trajectories).repeat_interleave(STEPS),
+                keys.SETTING_ID: (torch.arange(trajectories) // 2).repeat_interleave(STEPS),
+            },
+            batch_size=[n],
+        )
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(n))
+        buffer.extend(data)
+        sampler = ContextBatchSampler(
+            buffer,
+            history_len=HISTORY,
+            future_len=FUTURE,
+            num_negatives=NEGATIVES,
+            batch_size=BATCH,
+            generator=torch.Generator().manual_seed(seed),
+        )
+        batch, steps = sampler.sample(), 50 * -(-n // BATCH)
+        line = [f"buffer {n:6d}:"]
+        for encoder, names in parts.items():
+            subs = [batch if name == keys.HISTORY else batch.get(name) for name in names]
+            ids = torch.cat([sub[keys.HISTORY][..., 0][sub[keys.HISTORY_MASK]] for sub in subs])
+            distinct = ids.unique().numel()
+            totals[encoder][0] += steps * ids.numel()
+            totals[encoder][1] += steps * distinct
+            line.append(f"{encoder} {distinct}/{ids.numel()}")
+        print("  " + "  ".join(line))
+    for encoder, (slots, distinct) in totals.items():
+        print(
+            f"  over a paper-budget run, {encoder} evaluates each distinct slot {slots / distinct:.2f} times"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="HalfCheetah-m-d-v0", help="a domino_envs id without the prefix")
@@ -288,7 +338,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="10 rounds, 2 warm-up steps")
+    parser.add_argument("--slot-reuse", action="store_true", help="only count repeated history slots")
     args = parser.parse_args()
+    if args.slot_reuse:
+        slot_reuse(args.seed)
+        return
     if args.quick:
         args.rounds, args.warmup = 10, 2
     if args.threads:

@@ -18,7 +18,8 @@ Before timing, the script checks that the two compute the same losses from the s
 round draws one batch (not timed) and times one step of every contender on it, interleaved; each
 contender reports the median. The replay buffer holds 20 random trajectories of 200 steps (10
 settings × 2 episodes, the size of the paper's second iteration): a step's cost does not depend on the
-values. The last line is ``ratio_vs_plain=<plain ms / ours ms>`` for the recipes' default encoder
+values (``--trajectories 100``: the size after the paper's last iteration, where fewer slots repeat).
+The last line is ``ratio_vs_plain=<plain ms / ours ms>`` for the recipes' default encoder
 (``set``), fp32 against fp32: 1.0 means our abstractions cost nothing; the bf16 ratio comes before it.
 
     python benchmarks/train_step.py            # ~2 min on the 2-core CPU
@@ -55,18 +56,20 @@ TRAJECTORIES, STEPS = 20, 200
 
 
 # ---------------------------------------------------------------------------------------------- data
-def replay_buffer(obs_dim: int, act_dim: int, num_confounders: int, seed: int) -> TensorDictReplayBuffer:
-    """20 random trajectories of 200 steps, two per setting, in the layout the recipes store."""
+def replay_buffer(
+    obs_dim: int, act_dim: int, num_confounders: int, seed: int, trajectories: int = TRAJECTORIES
+) -> TensorDictReplayBuffer:
+    """``trajectories`` random trajectories of 200 steps, two per setting, in the recipes' layout."""
     gen = torch.Generator().manual_seed(seed)
-    n = TRAJECTORIES * STEPS
+    n = trajectories * STEPS
     obs = torch.randn(n, obs_dim, generator=gen)
     data = TensorDict(
         {
             keys.OBSERVATION: obs,
             keys.ACTION: torch.rand(n, act_dim, generator=gen) * 2 - 1,
             ("next", keys.OBSERVATION): obs + 0.1 * torch.randn(n, obs_dim, generator=gen),
-            keys.TRAJ_IDS: torch.arange(TRAJECTORIES).repeat_interleave(STEPS),
-            keys.SETTING_ID: (torch.arange(TRAJECTORIES) // 2).repeat_interleave(STEPS),
+            keys.TRAJ_IDS: torch.arange(trajectories).repeat_interleave(STEPS),
+            keys.SETTING_ID: (torch.arange(trajectories) // 2).repeat_interleave(STEPS),
             keys.CONFOUNDERS: torch.randn(n, num_confounders, generator=gen),
         },
         batch_size=[n],
@@ -214,7 +217,9 @@ class PlainStep:
 
 
 # ---------------------------------------------------------------------------------------------- run
-def build(env: str, encoder: str, seed: int) -> tuple[ContextModel, ContextBatchSampler]:
+def build(
+    env: str, encoder: str, seed: int, trajectories: int = TRAJECTORIES
+) -> tuple[ContextModel, ContextBatchSampler]:
     info = env_info(f"domino_envs/{env}")
     torch.manual_seed(seed)
     factory = partial(ContextEncoder, history_len=HISTORY, context_dim=10, architecture=encoder)
@@ -222,7 +227,7 @@ def build(env: str, encoder: str, seed: int) -> tuple[ContextModel, ContextBatch
     model = build_context_model(
         "domino", info.obs_dim, info.act_dim, num_confounders, encoder_factory=factory
     )
-    buffer = replay_buffer(info.obs_dim, info.act_dim, num_confounders, seed)
+    buffer = replay_buffer(info.obs_dim, info.act_dim, num_confounders, seed, trajectories)
     fit_normalizers(model, buffer[: len(buffer)], HISTORY)
     sampler = ContextBatchSampler(
         buffer,
@@ -253,8 +258,10 @@ def timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def measure(env: str, encoder: str, rounds: int, warmup: int, seed: int) -> dict[str, float]:
-    model, sampler = build(env, encoder, seed)
+def measure(
+    env: str, encoder: str, rounds: int, warmup: int, seed: int, trajectories: int
+) -> dict[str, float]:
+    model, sampler = build(env, encoder, seed, trajectories)
     plain = PlainStep(model)
     gap = check_agreement(model, plain, sampler.sample())
     print(f"[{encoder}] ours and plain losses from the same weights differ by at most {gap:.2e}")
@@ -337,6 +344,12 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--trajectories",
+        type=int,
+        default=TRAJECTORIES,
+        help="200-step trajectories in the buffer: 20 as after the paper's 2nd iteration, 100 after its last",
+    )
     parser.add_argument("--quick", action="store_true", help="10 rounds, 2 warm-up steps")
     parser.add_argument("--slot-reuse", action="store_true", help="only count repeated history slots")
     args = parser.parse_args()
@@ -349,10 +362,12 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     print(
         f"{args.env}: batch {BATCH}, K-1 = {NEGATIVES}, H = {HISTORY}, H_future = {FUTURE}; "
-        f"{args.rounds} rounds; torch threads {torch.get_num_threads()}"
+        f"{args.trajectories} x {STEPS} stored steps; {args.rounds} rounds; "
+        f"torch threads {torch.get_num_threads()}"
     )
     results = {
-        encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed) for encoder in args.encoders
+        encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed, args.trajectories)
+        for encoder in args.encoders
     }
     print(f"{'encoder':<8} {'contender':<11} {'ms/step':>8} {'steps/s':>8}")
     for encoder, row in results.items():

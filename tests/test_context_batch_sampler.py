@@ -114,6 +114,7 @@ def test_shapes_dtypes_and_device_of_every_key():
     expected = {
         keys.HISTORY: ((b, H, D), f64),
         keys.HISTORY_MASK: ((b, H), torch.bool),
+        keys.HISTORY_SLOTS: ((b, H), torch.int64),
         (keys.WINDOW, keys.OBSERVATION): ((b, F, OBS), f64),
         (keys.WINDOW, keys.ACTION): ((b, F, ACT), f64),  # stored float32, cast to the obs dtype
         (keys.WINDOW, keys.NEXT_OBSERVATION): ((b, F, OBS), f64),
@@ -130,6 +131,7 @@ def test_shapes_dtypes_and_device_of_every_key():
     ]:
         expected[(key, keys.HISTORY)] = ((*batch_shape, length, D), f64)
         expected[(key, keys.HISTORY_MASK)] = ((*batch_shape, length), torch.bool)
+        expected[(key, keys.HISTORY_SLOTS)] = ((*batch_shape, length), torch.int64)
         expected[(key, keys.SETTING_ID)] = (batch_shape, torch.int64)
         expected[tag(key)] = (batch_shape, torch.int64)
     got = {key: (tuple(v.shape), v.dtype) for key, v in batch.items(True, True)}
@@ -387,6 +389,7 @@ def test_a_non_contrastive_sampler_needs_one_setting_and_draws_only_the_anchor()
     assert set(batch.keys()) == {
         keys.HISTORY,
         keys.HISTORY_MASK,
+        keys.HISTORY_SLOTS,
         keys.WINDOW,
         keys.SETTING_ID,
         "collector",

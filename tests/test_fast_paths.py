@@ -80,3 +80,41 @@ def test_a_bad_compute_dtype_is_refused_by_name():
     model, _ = build("HalfCheetah-m-d-v0", "mlp", seed=0)
     with pytest.raises(ValueError, match="compute_dtype='bf16' is not allowed; choose one of float32"):
         ContextModelUpdater(model, 1e-3, compute_dtype="bf16")
+
+
+def test_the_sampler_names_each_slot_by_its_stored_transition():
+    model, sampler = build("HalfCheetah-m-d-v0", "set", seed=3)
+    storage = sampler.replay_buffer[:]
+    stored = torch.cat(
+        [
+            storage["observation"],
+            storage["action"],
+            storage["next", "observation"] - storage["observation"],
+        ],
+        dim=-1,
+    )
+    batch = sampler.sample()
+    for key in ("", "positive", "negatives", "same_episode", "other_episodes"):
+        sub = batch if key == "" else batch[key]
+        history, mask, slots = sub["history"], sub["history_mask"], sub["history_slots"]
+        assert torch.equal(slots >= 0, mask), key  # -1 exactly where masked
+        torch.testing.assert_close(history[mask], stored[slots[mask]], msg=key)
+
+
+def test_sharing_repeated_slots_changes_neither_the_loss_nor_its_gradients():
+    model, sampler = build("HalfCheetah-m-d-v0", "set", seed=4)
+    batch = sampler.sample()
+    without = batch.exclude(*[key for key in batch.keys(True) if "history_slots" in str(key)])
+    assert "history_slots" not in str(list(without.keys(True)))
+    loss = model.loss.infonce_loss
+    results = []
+    for data in (batch, without):
+        loss.zero_grad()
+        value = loss(data)["loss_infonce"]
+        value.backward()
+        grads = [p.grad.clone() for p in loss.context_encoder.parameters() if p.grad is not None]
+        results.append((value.detach(), grads))
+    (shared, shared_grads), (plain, plain_grads) = results
+    torch.testing.assert_close(shared, plain, rtol=1e-5, atol=1e-5)
+    for a, b in zip(shared_grads, plain_grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)

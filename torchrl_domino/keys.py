@@ -10,6 +10,7 @@ CONFOUNDERS = "confounders"
 SETTING_ID = "setting_id"
 HISTORY = "history"
 HISTORY_MASK = "history_mask"
+HISTORY_SLOTS = "history_slots"  # storage position of each history slot in a training batch, -1 if masked
 CONTEXT = "context"
 TRAJ_IDS = ("collector", "traj_ids")
 

@@ -121,6 +121,11 @@ class ContextBatchSampler:
       ``confounders_key`` ``[B, n]`` (the anchor's u) when the buffer stores it; ``"index"`` ``[B]``: the
       storage index of step ``t`` (TorchRL's name for sampled storage indices).
 
+    Every history above comes with ``history_slots`` (same shape as its mask, int64): the storage
+    position of the transition in each slot, −1 where masked. Two slots with one position hold the
+    same transition, so a set encoder may run its per-transition network once per position
+    (:class:`~torchrl_domino.modules.history_bodies.SetHistoryBody`); nothing else reads them.
+
     Each of ``positive``, ``negatives``, ``same_episode`` and ``other_episodes`` also holds
     ``setting_key`` and ``traj_key`` of the trajectory each segment came from (shapes ``[B]`` or
     ``[B, K−1]``; the sub-tensordicts have batch sizes ``[B]``, ``[B, K−1]``, ``[B]``, ``[B, K−1]``,
@@ -457,7 +462,7 @@ class ContextBatchSampler:
 
     def _histories(
         self, table: _Table, requests: list[tuple[Tensor, Tensor, int]]
-    ) -> list[tuple[Tensor, Tensor]]:
+    ) -> list[tuple[Tensor, Tensor, Tensor]]:
         """The histories of trajectories ``rows`` at times ``ends``, for each ``(rows, ends, length)``.
 
         Slot ``j`` of a ``length``-history is the transition at time ``ends − length + j`` of the
@@ -467,8 +472,8 @@ class ContextBatchSampler:
         CPU each torch op costs more than the arithmetic here, and ``index_select`` is far cheaper than
         advanced indexing with a multi-dim index).
 
-        Returns, per request with ``rows``/``ends`` of shape ``[*S]``: ``history`` ``[*S, length, D]``
-        and ``mask`` ``[*S, length]``.
+        Returns, per request with ``rows``/``ends`` of shape ``[*S]``: ``history`` ``[*S, length, D]``,
+        ``mask`` ``[*S, length]`` and ``slots`` ``[*S, length]`` (storage positions, −1 where masked).
         """
         positions, masks = [], []
         for rows, ends, length in requests:
@@ -486,7 +491,7 @@ class ContextBatchSampler:
         transitions.masked_fill_(~flat_mask.unsqueeze(-1), 0)  # slots before a trajectory's start
         chunks = transitions.split([p.numel() for p in positions])
         return [
-            (chunk.reshape(*pos.shape, -1), mask)
+            (chunk.reshape(*pos.shape, -1), mask, torch.where(mask, pos, -1))
             for chunk, pos, mask in zip(chunks, positions, masks, strict=True)
         ]
 
@@ -553,8 +558,8 @@ class ContextBatchSampler:
         anchor_pos = slices[:, m]
         window_pos = slices[:, m:]
         if not self.contrastive:
-            ((history, history_mask),) = self._histories(table, [(rows, t, h)])
-            return self._batch(table, rows, anchor_pos, window_pos, history, history_mask)
+            ((history, history_mask, history_slots),) = self._histories(table, [(rows, t, h)])
+            return self._batch(table, rows, anchor_pos, window_pos, history, history_mask, history_slots)
         history_start = (t - h).clamp(min=0)  # the anchor's history and window: [history_start, t + F)
 
         # -- positive (Eq. 7): another trajectory of the anchor's setting, drawn among the setting's
@@ -587,13 +592,7 @@ class ContextBatchSampler:
         other_low = other_length.clamp(max=h)
         other_ends = other_low + _randint_below(other_length - other_low + 1, gen)
 
-        (
-            (history, history_mask),
-            (pos_history, pos_mask),
-            (neg_history, neg_mask),
-            (same_history, same_mask),
-            (other_history, other_mask),
-        ) = self._histories(
+        anchor, positive, negatives, same, others = self._histories(
             table,
             [
                 (rows, t, h),
@@ -604,11 +603,15 @@ class ContextBatchSampler:
             ],
         )
 
-        def tagged(batch: list[int], hist: Tensor, mask: Tensor, source_rows: Tensor) -> TensorDict:
+        def tagged(
+            batch: list[int], histories: tuple[Tensor, Tensor, Tensor], source_rows: Tensor
+        ) -> TensorDict:
+            hist, mask, slots = histories
             return TensorDict(
                 {
                     keys.HISTORY: hist,
                     keys.HISTORY_MASK: mask,
+                    keys.HISTORY_SLOTS: slots,
                     self.setting_key: table.setting[source_rows],
                     self.traj_key: table.traj_id[source_rows],
                 },
@@ -616,13 +619,13 @@ class ContextBatchSampler:
                 device=device,
             )
 
-        out = self._batch(table, rows, anchor_pos, window_pos, history, history_mask)
+        out = self._batch(table, rows, anchor_pos, window_pos, *anchor)
         out.update(
             {
-                keys.POSITIVE: tagged([b], pos_history, pos_mask, pos_rows),
-                keys.NEGATIVES: tagged([b, k], neg_history, neg_mask, neg_rows),
-                keys.SAME_EPISODE: tagged([b], same_history, same_mask, rows),
-                keys.OTHER_EPISODES: tagged([b, k], other_history, other_mask, other_rows),
+                keys.POSITIVE: tagged([b], positive, pos_rows),
+                keys.NEGATIVES: tagged([b, k], negatives, neg_rows),
+                keys.SAME_EPISODE: tagged([b], same, rows),
+                keys.OTHER_EPISODES: tagged([b, k], others, other_rows),
             }
         )
         return out
@@ -635,6 +638,7 @@ class ContextBatchSampler:
         window_pos: Tensor,
         history: Tensor,
         history_mask: Tensor,
+        history_slots: Tensor,
     ) -> TensorDict:
         """The anchor's part of a batch: its history, window, ids, confounders and storage index."""
         b, f = window_pos.shape
@@ -644,6 +648,7 @@ class ContextBatchSampler:
             {
                 keys.HISTORY: history,
                 keys.HISTORY_MASK: history_mask,
+                keys.HISTORY_SLOTS: history_slots,
                 keys.WINDOW: TensorDict(
                     {
                         keys.OBSERVATION: self._rows(columns["observation"], window, (b, f)),

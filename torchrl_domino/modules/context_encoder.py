@@ -58,8 +58,10 @@ class ContextEncoderNet(nn.Module):
             **set_options,
         )
 
-    def forward(self, history: Tensor, mask: Tensor) -> Tensor:
-        return self.body(history, mask).unflatten(-1, (self.num_contexts, self.context_dim))
+    def forward(self, history: Tensor, mask: Tensor, slots: Tensor | None = None) -> Tensor:
+        """``slots`` ``[*, H]``: optional ids of the slots' transitions (equal ids, equal slots), which
+        let the ``"set"`` body run φ once per transition; the output is the same."""
+        return self.body(history, mask, slots).unflatten(-1, (self.num_contexts, self.context_dim))
 
 
 class ContextEncoder(TensorDictModule):
@@ -122,6 +124,11 @@ class ContextEncoder(TensorDictModule):
     @property
     def architecture(self) -> str:
         return self.module.architecture
+
+    @property
+    def shares_slots(self) -> bool:
+        """Whether ``module(history, mask, slots)`` saves work from repeated slots (the set body)."""
+        return self.architecture == "set"
 
     def fit_normalizer(self, history: Tensor, mask: Tensor) -> None:
         """Fits the slot normalisation on ``history [..., H, D]`` where ``mask [..., H]`` is True."""

@@ -15,7 +15,10 @@ Optional, used when present:
   forward pass on a zero history;
 * ``history_len`` (H): otherwise the caller's (the recipe's ``encoder.history_len``);
 * ``fit_normalizer(history, mask)``: called on the training data before each training phase, as
-  ``ContextEncoder`` fits its input statistics; an encoder without one gets no call.
+  ``ContextEncoder`` fits its input statistics; an encoder without one gets no call;
+* ``shares_slots = True`` with ``encoder.module(history, mask, slots)``: the InfoNCE loss then passes
+  a training batch's ``history_slots`` (``[*, H]`` ids, equal ids hold equal slots, −1 where masked),
+  so per-transition work can be done once per distinct transition (the set body does).
 
 An encoder whose ``in_keys`` are not ``history``/``history_mask`` (the oracle reads ``confounders``) is
 called on the tensordict instead of through ``.module(history, mask)``: :func:`encode_context`.

@@ -74,7 +74,8 @@ class FlatHistoryBody(nn.Module):
     def normalizer(self) -> Normalizer:
         return self.features.normalizer
 
-    def forward(self, history: Tensor, mask: Tensor) -> Tensor:
+    def forward(self, history: Tensor, mask: Tensor, slots: Tensor | None = None) -> Tensor:
+        """``slots`` is accepted and ignored: each position has its own weights, nothing is shared."""
         return self.mlp(self.features(history, mask))
 
 
@@ -123,10 +124,31 @@ class SetHistoryBody(nn.Module):
             ),
         )
 
-    def forward(self, history: Tensor, mask: Tensor) -> Tensor:
+    def slot_features(self, history: Tensor, slots: Tensor | None = None) -> Tensor:
+        """φ of every slot, ``[*, H, D] -> [*, H, f]``.
+
+        With ``slots`` ``[*, H]`` (ids such that equal ids hold equal slots, e.g. the storage positions
+        :class:`~torchrl_domino.data.ContextBatchSampler` writes as ``history_slots``), φ runs once per
+        distinct id and the result is gathered back: the same features and gradients. A training
+        batch's 40 000 slots repeat stored transitions about twice over a paper-budget run
+        (``benchmarks/train_step.py --slot-reuse``), and φ is most of the set encoder's cost.
+        """
+        if slots is None:
+            return self.phi(self.normalizer(history))
+        flat = history.reshape(-1, history.shape[-1])
+        distinct, inverse = torch.unique(slots.reshape(-1), return_inverse=True)
+        # one row per distinct id (any of its copies: they are equal)
+        representative = torch.empty_like(distinct).scatter_(
+            0, inverse, torch.arange(inverse.numel(), device=inverse.device)
+        )
+        features = self.phi(self.normalizer(flat.index_select(0, representative)))
+        # float32 for the gather: its backward (index_add) is several times slower in bfloat16 on CPU
+        return features.float().index_select(0, inverse).reshape(*history.shape[:-1], -1)
+
+    def forward(self, history: Tensor, mask: Tensor, slots: Tensor | None = None) -> Tensor:
         mask = mask.expand(history.shape[:-1])
         valid = mask.to(history.dtype)  # [*, H]
-        features = self.phi(self.normalizer(history))  # [*, H, f]
+        features = self.slot_features(history, slots)  # [*, H, f]
         if self.pooling == "mean":
             weights = valid / valid.sum(-1, keepdim=True).clamp_min(1.0)
         else:

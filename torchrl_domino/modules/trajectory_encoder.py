@@ -10,7 +10,7 @@ from torch import Tensor, nn
 
 from torchrl_domino import keys
 from torchrl_domino.modules.context_encoder import transition_dim
-from torchrl_domino.modules.history_bodies import history_body
+from torchrl_domino.modules.history_bodies import SetHistoryBody, history_body
 
 
 class TrajectoryEncoderNet(nn.Module):
@@ -43,8 +43,8 @@ class TrajectoryEncoderNet(nn.Module):
             **set_options,
         )
 
-    def forward(self, segment: Tensor, mask: Tensor) -> Tensor:
-        return self.body(segment, mask)
+    def forward(self, segment: Tensor, mask: Tensor, slots: Tensor | None = None) -> Tensor:
+        return self.body(segment, mask, slots)  # slots: as ContextEncoderNet's
 
 
 class TrajectoryEncoder(TensorDictModule):
@@ -76,6 +76,10 @@ class TrajectoryEncoder(TensorDictModule):
     @property
     def context_dim(self) -> int:
         return self.module.context_dim
+
+    @property
+    def shares_slots(self) -> bool:
+        return isinstance(self.module.body, SetHistoryBody)
 
     def fit_normalizer(self, segment: Tensor, mask: Tensor) -> None:
         self.module.body.normalizer.fit(segment, mask)

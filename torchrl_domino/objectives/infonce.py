@@ -24,6 +24,19 @@ from torchrl_domino.objectives.cross_estimators import (
 from torchrl_domino.objectives.functional import info_nce
 
 
+def _rows(tensors: Sequence[Tensor], event_dims: int) -> Tensor:
+    """Tensors ``[*S_k, *event]`` joined along one flat batch dim: ``[Σ_k |S_k|, *event]``."""
+    return torch.cat([t.reshape(-1, *t.shape[t.dim() - event_dims :]) for t in tensors])
+
+
+def _slots_key(history_key: NestedKey) -> NestedKey:
+    """``history`` -> ``history_slots``, ``("positive", "history")`` -> ``("positive", "history_slots")``
+    (the sampler's convention: a history key's slot ids sit beside it, suffixed ``_slots``)."""
+    if isinstance(history_key, str):
+        return f"{history_key}_slots"
+    return (*history_key[:-1], f"{history_key[-1]}_slots")
+
+
 class DecomposedInfoNCELoss(LossModule):
     """``L_NCE = Σ_i I_NCE(c_i; T) − Σ_{i≠j} I_NCE(c_i; c_j)`` (Eq. 6), returned as ``−L_NCE``.
 
@@ -110,22 +123,32 @@ class DecomposedInfoNCELoss(LossModule):
         """``encoder.module`` on the histories at ``names`` (``[*S_k, L, D]`` each), all in one call.
 
         One call of B + B + B·(K−1) rows instead of three: one matmul per layer instead of three (the
-        same math; the step is faster than the three calls, docs/performance.md). Returns each entry's
-        output ``[*S_k, *out]``.
+        same math; the step is faster than the three calls, docs/performance.md). A set encoder also
+        gets the batch's ``history_slots``, so it runs φ once per distinct stored transition across
+        all of them. Returns each entry's output ``[*S_k, *out]``.
         """
         histories = [tensordict.get(getattr(self.tensor_keys, name)) for name in names]
         masks = [tensordict.get(getattr(self.tensor_keys, f"{name}_mask")) for name in names]
+        slots = self._slots(encoder, tensordict, names)
         if len(names) == 1:
-            return [encoder.module(histories[0], masks[0])]
-        flat = encoder.module(
-            torch.cat([h.reshape(-1, *h.shape[-2:]) for h in histories]),
-            torch.cat([m.reshape(-1, m.shape[-1]) for m in masks]),
-        )
+            return [encoder.module(histories[0], masks[0], *([] if slots is None else slots))]
+        extra = [] if slots is None else [_rows(slots, 1)]
+        flat = encoder.module(_rows(histories, 2), _rows(masks, 1), *extra)
         sizes = [h.shape[:-2].numel() for h in histories]
         return [
             out.reshape(*h.shape[:-2], *out.shape[1:])
             for out, h in zip(flat.split(sizes), histories, strict=True)
         ]
+
+    def _slots(self, encoder: nn.Module, tensordict: TensorDictBase, names: Sequence[str]) -> list | None:
+        """Each name's ``history_slots`` when the encoder shares work between repeated slots and the
+        batch has them (the sampler writes them; a hand-built batch may not); else ``None``."""
+        if not getattr(encoder, "shares_slots", False):
+            return None
+        slot_keys = [_slots_key(getattr(self.tensor_keys, name)) for name in names]
+        if not all(key in tensordict.keys(True) for key in slot_keys):
+            return None
+        return [tensordict.get(key) for key in slot_keys]
 
     def trajectory_terms(self, context: Tensor, positive: Tensor, negatives: Tensor) -> Tensor:
         """``I_NCE(c_i; T)`` per sample and head, ``[B, N]`` (Eq. 7), from ``context`` ``[B, N, m]``

@@ -83,7 +83,7 @@ def test_a_bad_compute_dtype_is_refused_by_name():
 
 
 def test_the_sampler_names_each_slot_by_its_stored_transition():
-    model, sampler = build("HalfCheetah-m-d-v0", "set", seed=3)
+    _, sampler = build("HalfCheetah-m-d-v0", "set", seed=3)
     storage = sampler.replay_buffer[:]
     stored = torch.cat(
         [

@@ -56,6 +56,11 @@ class DecomposedInfoNCELoss(LossModule):
     With ``num_contexts = 1`` there are no cross terms: the loss is MINO's ``−I_NCE(c; T)``, and the
     ``same_episode``/``other_episodes`` entries are not read.
 
+    Beside each history key, an encoder with ``shares_slots`` (the set encoder) also reads
+    ``<key>_slots`` when the batch has it (``history_slots``, ``("positive", "history_slots")``, …, as
+    :class:`~torchrl_domino.data.ContextBatchSampler` writes them), to run its per-transition network
+    once per distinct transition; the estimates are the same without them.
+
     This is the paper's definition. The official release differs (batch-shuffled positives, other
     ensemble members' batches as negatives); see ``docs/components.md``.
 

@@ -229,7 +229,12 @@ def build(
     )
     buffer = replay_buffer(info.obs_dim, info.act_dim, num_confounders, seed, trajectories)
     fit_normalizers(model, buffer[: len(buffer)], HISTORY)
-    sampler = ContextBatchSampler(
+    return model, paper_sampler(buffer, seed)
+
+
+def paper_sampler(buffer: TensorDictReplayBuffer, seed: int) -> ContextBatchSampler:
+    """Paper-sized DOMINO batches from ``buffer``."""
+    return ContextBatchSampler(
         buffer,
         history_len=HISTORY,
         future_len=FUTURE,
@@ -237,7 +242,6 @@ def build(
         batch_size=BATCH,
         generator=torch.Generator().manual_seed(seed),
     )
-    return model, sampler
 
 
 def check_agreement(model: ContextModel, plain: PlainStep, batch: TensorDictBase) -> float:
@@ -299,32 +303,12 @@ def slot_reuse(seed: int) -> None:
     for k in range(10):
         trajectories = 10 * (k + 1)
         n = trajectories * STEPS
-        position = torch.arange(n, dtype=torch.float32).unsqueeze(-1)  # a slot's s carries its position
-        data = TensorDict(
-            {
-                keys.OBSERVATION: position,
-                keys.ACTION: torch.zeros(n, 1),
-                ("next", keys.OBSERVATION): position,
-                keys.TRAJ_IDS: torch.arange(trajectories).repeat_interleave(STEPS),
-                keys.SETTING_ID: (torch.arange(trajectories) // 2).repeat_interleave(STEPS),
-            },
-            batch_size=[n],
-        )
-        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(n))
-        buffer.extend(data)
-        sampler = ContextBatchSampler(
-            buffer,
-            history_len=HISTORY,
-            future_len=FUTURE,
-            num_negatives=NEGATIVES,
-            batch_size=BATCH,
-            generator=torch.Generator().manual_seed(seed),
-        )
+        sampler = paper_sampler(replay_buffer(1, 1, 1, seed, trajectories), seed)
         batch, steps = sampler.sample(), 50 * -(-n // BATCH)
         line = [f"buffer {n:6d}:"]
         for encoder, names in parts.items():
             subs = [batch if name == keys.HISTORY else batch.get(name) for name in names]
-            ids = torch.cat([sub[keys.HISTORY][..., 0][sub[keys.HISTORY_MASK]] for sub in subs])
+            ids = torch.cat([sub[keys.HISTORY_SLOTS][sub[keys.HISTORY_MASK]] for sub in subs])
             distinct = ids.unique().numel()
             totals[encoder][0] += steps * ids.numel()
             totals[encoder][1] += steps * distinct

@@ -1,12 +1,11 @@
 """Model-based reproduction: DOMINO vs MINO vs T-MCL vs no context, under the oracle ceiling.
 
-Runs ``python -m torchrl_domino.train recipe=mb_<method> env=<env> budget=<budget> seed=<seed>`` for every
-combination, one run at a time, each in ``benchmarks/runs/mb_<budget>/<env>/<method>/seed<seed>``, and
-resumes a stopped sweep (see ``sweep.py``). Each finished run's summary goes to the committed
-``results/mb_<budget>/<env>/<method>/seed<seed>.json``, so a sweep also resumes on a fresh machine.
-Then it prints the mean ± std (over seeds) of the last evaluation's test and train return and
-prediction errors, with the wall-clock time per run, as a markdown table (also written to
-``<out>/table.md``).
+One Hydra multirun of ``recipe=mb_<method> env=<env> budget=<budget> seed=<seed>`` over the grid, in
+``benchmarks/runs/mb_<budget>/<overrides>``, on the joblib launcher (``--launcher submitit_slurm`` or
+``ray`` elsewhere); see ``sweep.py``. Each finished run's summary goes to the committed
+``results/mb_<budget>/<env>/<method>/seed<seed>.json``, so a sweep also resumes on a fresh machine. Then
+it prints ``python -m torchrl_domino.report results/mb_<budget>``: the mean ± std (over seeds) of the
+last evaluation's test and train return and prediction errors, with the wall-clock time per run.
 
     python benchmarks/reproduce_mb.py --budget medium      # the issue-10 sweep: 30 runs of <= 15 min
     python benchmarks/reproduce_mb.py --envs pendulum_m_l --seeds 0 --methods oracle none
@@ -15,20 +14,14 @@ prediction errors, with the wall-clock time per run, as a markdown table (also w
 
 from __future__ import annotations
 
-from sweep import Metric, Sweep
+from sweep import Grid
 
-MODEL_BASED = Sweep(
+MODEL_BASED = Grid(
     algo="mb",
     budget="medium",
     methods=("oracle", "domino", "mino", "tmcl", "none"),
     envs=("pendulum_m_l", "halfcheetah_m_d"),
     seeds=(0, 1, 2),
-    metrics=(
-        Metric("test", "return", "test return"),
-        Metric("test", "one_step_mse", "test 1-step MSE"),
-        Metric("test", "multi_step_mse", "test 5-step MSE"),
-        Metric("train", "return", "train return"),
-    ),
 )
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 """Model-free reproduction (Table 1): PPO+DOMINO vs PPO+MINO vs plain PPO, at the ``paper`` budget.
 
-Runs ``python -m torchrl_domino.train recipe=ppo_<method> env=<env> budget=paper seed=<seed>`` for every
-combination, each in ``benchmarks/runs/ppo_paper/<env>/<method>/seed<seed>``, and resumes a stopped
-sweep (see ``sweep.py``). The ``ppo_domino`` and ``ppo_mino`` recipes pre-train their encoder on random
-episodes first. Then it prints the mean ± std (over seeds) of the last evaluation's train and test
-return, and of their mean over the last 5 evaluations (the last 50k steps at the paper budget), with the
-wall-clock time per run, as a markdown table (also written to ``<out>/table.md``).
+One Hydra multirun of ``recipe=ppo_<method> env=<env> budget=paper seed=<seed>`` over the grid, in
+``benchmarks/runs/ppo_paper/<overrides>`` (see ``sweep.py``); it resumes a stopped sweep. The
+``ppo_domino`` and ``ppo_mino`` recipes pre-train their encoder on random episodes first. Then it prints
+``python -m torchrl_domino.report results/ppo_paper``: the mean ± std (over seeds) of the last
+evaluation's train and test return, and of their mean over the last 5 evaluations (the last 50k steps
+at the paper budget), with the wall-clock time per run.
 
     python benchmarks/reproduce_ppo.py --jobs 2             # the full sweep (about 25 min a run)
     python benchmarks/reproduce_ppo.py --methods domino tmcl --seeds 0
@@ -15,20 +15,14 @@ wall-clock time per run, as a markdown table (also written to ``<out>/table.md``
 
 from __future__ import annotations
 
-from sweep import Metric, Sweep
+from sweep import Grid
 
-MODEL_FREE = Sweep(
+MODEL_FREE = Grid(
     algo="ppo",
     budget="paper",
     methods=("domino", "mino", "none"),
     envs=("cartpole_swingup_f_l", "pendulum_m_l"),
     seeds=(0, 1, 2),
-    metrics=(
-        Metric("train", "return", "train return"),
-        Metric("test", "return", "test return"),
-        Metric("train", "return", "train, last 5 evals", last=5),
-        Metric("test", "return", "test, last 5 evals", last=5),
-    ),
 )
 
 if __name__ == "__main__":

@@ -1,74 +1,54 @@
-"""A resumable sweep of ``python -m torchrl_domino.train`` runs, and the mean ± std table over seeds.
+"""A reproduction grid as one Hydra multirun, with committed summaries so it resumes on any machine.
 
-The reproduction scripts (``reproduce_mb.py``, ``reproduce_ppo.py``) are presets of :class:`Sweep`: which
-recipe family, which budget, which metrics go in the table. Each run lives in
-``<out>/<env>/<method>/seed<seed>``, its log beside it in ``seed<seed>.log``. A run whose ``results.json``
-exists is not run again, and a run with a checkpoint but no results resumes from it, so a stopped
-sweep goes on where it stopped. Seeds are outermost, so a partial sweep still compares every method.
+The reproduction scripts (``reproduce_mb.py``, ``reproduce_ppo.py``) are presets of :class:`Grid`: a
+recipe family, a budget, the default envs × methods × seeds. Running one is running
 
-Each finished run's ``results.json`` (its overrides, source commit, evaluation history and wall-clock;
-no checkpoint, no log) is copied to ``results/<sweep>/<env>/<method>/seed<seed>.json``, which is
-committed: a run found there is not run again, on any machine, and the table is built from those files.
+    python -m torchrl_domino.train -m recipe=<algo>_<m1>,<algo>_<m2> env=<e1>,<e2> seed=0,1,2 \
+        budget=<budget> logger=csv progress=false hydra.sweep.dir=benchmarks/runs/<algo>_<budget>
+
+on the launcher ``--launcher`` names (joblib here, submitit_slurm or ray elsewhere); the multirun skips
+finished runs and resumes killed ones by itself. What this script adds is the committed tree: each
+finished run's ``results.json`` (its overrides, source commit, evaluation history and wall-clock; no
+checkpoint, no log) is copied to ``results/<algo>_<budget>/<env>/<method>/seed<seed>.json``, and before a
+sweep starts every committed summary is put back into its run's directory, so on a fresh machine the
+multirun skips what has been run anywhere. The table is then ``python -m torchrl_domino.report`` of the
+committed tree.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import shutil
-import statistics
 import subprocess
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from torchrl_domino.training import checkpoint_path
+from omegaconf import OmegaConf
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
+from torchrl_domino.report import find_runs, report
+from torchrl_domino.training.config_checks import CONFIG_NAME, RECIPES_DIR
+from torchrl_domino.training.run_dir import multirun_subdir
 
-LABELS = {
-    "domino": "DOMINO",
-    "mino": "MINO",
-    "tmcl": "T-MCL",
-    "cadm": "CaDM",
-    "none": "no context",
-    "oracle": "oracle (true confounders)",
-}
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+REPORTING = ("logger=csv", "progress=false")  # how the sweep's runs report: no wandb, no bars in logs
 
 
-def method_label(algo: str, method: str) -> str:
-    """The paper's name of a recipe: ``mb`` + ``tmcl`` is "T-MCL", ``ppo`` + ``none`` is "plain PPO"."""
-    if algo == "ppo":
-        return "plain PPO" if method == "none" else f"PPO+{LABELS.get(method, method)}"
-    return LABELS.get(method, method)
+def _exclude_keys() -> list[str]:
+    config = OmegaConf.load(RECIPES_DIR / f"{CONFIG_NAME}.yaml")
+    return list(config.hydra.job.config.override_dirname.exclude_keys)
 
 
 @dataclass(frozen=True)
-class Metric:
-    """One column of the table: ``eval/<split>/<name>``, averaged over a run's last ``last`` evaluations.
-
-    ``last > 1`` smooths a single evaluation episode per setting: PPO's returns move by ±100 between
-    evaluations 10k steps apart.
-    """
-
-    split: str
-    name: str
-    header: str
-    last: int = 1
-
-
-@dataclass(frozen=True)
-class Sweep:
-    """The runs ``recipe=<algo>_<method> env=<env> budget=<budget> seed=<seed>`` and their table.
+class Grid:
+    """The runs ``recipe=<algo>_<method> env=<env> budget=<budget> seed=<seed>``, as one multirun.
 
     Args:
         algo: the recipe family, ``mb`` or ``ppo``.
         budget: the default budget group option.
         methods, envs, seeds: the default grid.
-        metrics: the table's columns.
     """
 
     algo: str
@@ -76,160 +56,80 @@ class Sweep:
     methods: tuple[str, ...]
     envs: tuple[str, ...]
     seeds: tuple[int, ...]
-    metrics: tuple[Metric, ...]
 
-    def run_dir(self, out: Path, env: str, method: str, seed: int) -> Path:
-        return out / env / method / f"seed{seed}"
-
-    def summary_path(self, committed: Path, env: str, method: str, seed: int) -> Path:
-        """The committed copy of a finished run's ``results.json``."""
-        return committed / env / method / f"seed{seed}.json"
-
-    def finished(self, out: Path, committed: Path, env: str, method: str, seed: int) -> Path | None:
-        """The run's summary, committed or in its run directory (copied to ``committed`` then)."""
-        summary = self.summary_path(committed, env, method, seed)
-        if summary.is_file():
-            return summary
-        results = self.run_dir(out, env, method, seed) / "results.json"
-        if not results.is_file():
-            return None
-        summary.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(results, summary)
-        return summary
-
-    def command(self, directory: Path, env: str, method: str, seed: int, budget: str, extra: Sequence[str]):
-        train = [sys.executable, "-m", "torchrl_domino.train"]
-        if checkpoint_path(directory).is_file():
-            return [*train, f"resume={directory}"]
+    def job_overrides(self, env: str, method: str, seed: int, budget: str, extra: Sequence[str]) -> list[str]:
+        """The task overrides Hydra gives this cell's run (what names its directory)."""
         return [
-            *train,
             f"recipe={self.algo}_{method}",
             f"env={env}",
             f"budget={budget}",
             f"seed={seed}",
-            "logger=csv",
-            "progress=false",
-            f"hydra.run.dir={directory}",
+            *REPORTING,
             *extra,
         ]
 
-    def pending(self, out: Path, committed: Path, envs, methods, seeds) -> list[tuple[str, str, int]]:
+    def command(self, out: Path, envs, methods, seeds, budget: str, extra: Sequence[str], launcher: str,
+                jobs: int | None) -> list[str]:  # fmt: skip
+        launch = [f"hydra/launcher={launcher}"]
+        if jobs is not None:
+            launch.append(f"hydra.launcher.n_jobs={jobs}")
         return [
-            (env, method, seed)
-            for seed in seeds
-            for env in envs
-            for method in methods
-            if self.finished(out, committed, env, method, seed) is None
-        ]
+            sys.executable, "-m", "torchrl_domino.train", "-m",
+            f"recipe={','.join(f'{self.algo}_{m}' for m in methods)}",
+            f"env={','.join(envs)}", f"seed={','.join(map(str, seeds))}", f"budget={budget}",
+            *REPORTING, *extra, f"hydra.sweep.dir={out}", *launch,
+        ]  # fmt: skip
 
-    def run_all(
-        self, out: Path, committed: Path, envs, methods, seeds, budget: str, extra: Sequence[str], jobs: int
-    ) -> None:
-        """Runs every pending combination, ``jobs`` at a time.
-
-        With ``jobs > 1`` each run gets one torch thread (``OMP_NUM_THREADS=1``). On 2 cores two PPO runs
-        side by side finish in 1.26× the time of one (they wait on the env workers more than they compute);
-        two model-based runs, bound by the planner's arithmetic, are slower together than one after another.
-        """
-        todo = self.pending(out, committed, envs, methods, seeds)
-        environment = dict(os.environ, OMP_NUM_THREADS="1") if jobs > 1 else None
-        running: list[tuple[subprocess.Popen, str, float]] = []
-        for index, (env, method, seed) in enumerate(todo, 1):
-            while len(running) >= jobs:
-                running = _reap(running)
-            directory = self.run_dir(out, env, method, seed)
-            directory.mkdir(parents=True, exist_ok=True)
-            name = f"{env} {method} seed {seed}"
-            print(f"[{index}/{len(todo)}] {name}", flush=True)
-            log = (directory.parent / f"seed{seed}.log").open("a")
-            command = self.command(directory, env, method, seed, budget, extra)
-            process = subprocess.Popen(command, stdout=log, stderr=log, env=environment)
-            log.close()  # the child holds its own copy
-            running.append((process, name, time.perf_counter()))
-        while running:
-            running = _reap(running)
-        self.pending(out, committed, envs, methods, seeds)  # copies every finished run's summary
-
-    def final_metrics(self, results: dict) -> dict[str, float]:
-        values = {}
-        for metric in self.metrics:
-            evaluations = results["history"][-metric.last :]
-            key = f"eval/{metric.split}/{metric.name}"
-            values[metric.header] = statistics.mean(entry["scalars"][key] for entry in evaluations)
-        values["seconds"] = results["seconds"]
-        return values
-
-    def table(self, out: Path, committed: Path, envs, methods, seeds) -> str:
-        """A markdown table: mean ± std over the finished seeds of each (env, method)."""
-        headers = [metric.header for metric in self.metrics]
-        lines = [
-            f"| env | method | seeds | {' | '.join(headers)} | s/run |",
-            "|---|---|---|" + "---|" * (len(headers) + 1),
-        ]
-        for env in envs:
-            for method in methods:
-                runs = [
-                    self.final_metrics(json.loads(path.read_text()))
-                    for seed in seeds
-                    if (path := self.finished(out, committed, env, method, seed)) is not None
-                ]
-                if not runs:
-                    continue
-                cells = [mean_std([run[header] for run in runs]) for header in headers]
-                seconds = statistics.mean(run["seconds"] for run in runs)
-                label = method_label(self.algo, method)
-                lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds:.0f} |")
-        return "\n".join(lines)
+    def cells(self, out: Path, committed: Path, envs, methods, seeds, budget: str, extra: Sequence[str]):
+        """``(run directory, committed summary)`` of every cell of the grid."""
+        exclude = _exclude_keys()
+        for seed in seeds:
+            for env in envs:
+                for method in methods:
+                    name = multirun_subdir(self.job_overrides(env, method, seed, budget, extra), exclude)
+                    yield out / name, committed / env / method / f"seed{seed}.json"
 
     def main(self, description: str, argv: Sequence[str] | None = None) -> None:
         """The command line of a reproduction script."""
         parser = argparse.ArgumentParser(description=description)
-        parser.add_argument("--budget", default=self.budget, help="budget group option (paper, cpu, smoke)")
-        parser.add_argument("--out", type=Path, help="run directories; default: benchmarks/runs/<sweep>")
+        parser.add_argument(
+            "--budget", default=self.budget, help="budget group option (paper, medium, cpu, smoke)"
+        )
+        parser.add_argument("--out", type=Path, help="the sweep directory; default: benchmarks/runs/<name>")
         parser.add_argument("--name", help="the sweep's name; default: <algo>_<budget>")
         parser.add_argument("--results", type=Path, default=RESULTS, help="the committed summaries' root")
         parser.add_argument("--envs", nargs="+", default=list(self.envs))
         parser.add_argument("--methods", nargs="+", default=list(self.methods))
         parser.add_argument("--seeds", nargs="+", type=int, default=list(self.seeds))
-        parser.add_argument("--jobs", type=int, default=1, help="runs side by side")
-        parser.add_argument("--table-only", action="store_true", help="aggregate what has finished")
-        parser.add_argument("overrides", nargs="*", help="overrides for every run: loss.cross_floor=0.0")
+        parser.add_argument(
+            "--launcher", default="joblib", help="hydra/launcher: joblib, submitit_slurm, ray, ..."
+        )
+        parser.add_argument("--jobs", type=int, help="joblib: runs side by side (default: one per core)")
+        parser.add_argument("--table-only", action="store_true", help="the table of what has finished")
+        parser.add_argument(
+            "overrides", nargs="*", help="overrides for every run: loss.cross_estimator=paper"
+        )
         args = parser.parse_args(argv)
-        if args.jobs < 1:
+        if args.jobs is not None and args.jobs < 1:
             parser.error(f"--jobs must be at least 1, got {args.jobs}")
         name = args.name or f"{self.algo}_{args.budget}"
-        out, committed = args.out or Path("benchmarks/runs") / name, args.results / name
+        out = (args.out or ROOT / "benchmarks" / "runs" / name).resolve()
+        committed = args.results / name
+        grid = (args.envs, args.methods, args.seeds, args.budget, args.overrides)
+        cells = list(self.cells(out, committed, *grid))
         if not args.table_only:
-            self.run_all(
-                out, committed, args.envs, args.methods, args.seeds, args.budget, args.overrides, args.jobs
-            )
-        text = self.table(out, committed, args.envs, args.methods, args.seeds)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "table.md").write_text(text + "\n")
-        print(text)
-
-
-def _reap(running: list[tuple[subprocess.Popen, str, float]]) -> list[tuple[subprocess.Popen, str, float]]:
-    """Waits until at least one run ends, reports it, and returns those still running."""
-    while all(process.poll() is None for process, _, _ in running):
-        time.sleep(1.0)
-    still = []
-    for process, name, start in running:
-        if process.returncode is None:
-            still.append((process, name, start))
-        elif process.returncode == 0:
-            print(f"  {name}: done in {time.perf_counter() - start:.0f} s", flush=True)
-        else:
-            print(f"  {name}: failed (exit {process.returncode}); see its seed log", flush=True)
-    return still
-
-
-def mean_std(values: list[float]) -> str:
-    """``mean ± std`` over seeds; returns (|mean| ≥ 100) in whole numbers, small errors to 4 digits."""
-    mean = statistics.mean(values)
-    whole = abs(mean) >= 100
-    text = f"{mean:.0f}" if whole else f"{mean:.4g}"
-    if len(values) == 1:
-        return text
-    std = statistics.stdev(values)
-    return f"{text} ± {std:.0f}" if whole else f"{text} ± {std:.2g}"
+            for run_dir, summary in cells:  # what ran anywhere is not run again
+                if summary.is_file() and not (run_dir / "results.json").is_file():
+                    run_dir.mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(summary, run_dir / "results.json")
+            command = self.command(out, *grid[:3], args.budget, args.overrides, args.launcher, args.jobs)
+            print(" ".join(command), flush=True)
+            done = subprocess.run(command, cwd=ROOT)
+            if done.returncode != 0:
+                print(f"the sweep ended with exit {done.returncode}; finished runs are kept", file=sys.stderr)
+        for run_dir, summary in cells:
+            if (run_dir / "results.json").is_file() and not summary.is_file():
+                summary.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(run_dir / "results.json", summary)
+        runs = find_runs([committed]) if committed.is_dir() else []
+        print(report(runs) if runs else f"no finished run under {committed} yet")

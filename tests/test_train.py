@@ -108,7 +108,7 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
             ["loss=dominoo"],
             "loss=dominoo is not an option; choose one of cadm, domino, mino, none, oracle, tmcl",
         ),
-        (["env=mujoco"], "env=mujoco is not an option; choose one of ant_m_d,"),
+        (["env=walker"], "env=walker is not an option; choose one of ant_m_d,"),
         (["algo.epoch=3"], "unknown config key 'algo.epoch'; the keys at 'algo' are: "),
         (["algo.epochs=many"], "algo.epochs='many' has type str; expected int (the recipe's value is 50)"),
         (["planner.adaptive=1"], "planner.adaptive=1 has type int; expected bool"),

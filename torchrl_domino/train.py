@@ -6,11 +6,19 @@ Examples::
     python -m torchrl_domino.train recipe=mb_mino env=halfcheetah_m_d seed=1
     python -m torchrl_domino.train budget=smoke logger=csv hydra.run.dir=/tmp/run
     python -m torchrl_domino.train resume=/tmp/run                  # continue a killed run
+    python -m torchrl_domino.train -m recipe=mb_domino,mb_none env=pendulum_m_l,halfcheetah_m_d \
+        seed=0,1,2 budget=medium                                    # a grid; rerun it to resume it
 
 The run directory (``hydra.run.dir``) holds ``.hydra/`` (the resolved config and the overrides),
 ``train.log``, ``checkpoints/last.pt``, ``csv/``, ``wandb/``, ``table.txt`` and ``results.json``; it is
 printed when the run starts and when it ends. A directory that already holds a run is refused (resume it,
 or pass ``overwrite=true``). See docs/quickstart.md.
+
+With ``-m`` (Hydra's multirun) each run goes to ``<hydra.sweep.dir>/<its overrides>`` and runs on the
+launcher ``hydra/launcher`` names: ``joblib`` (the default: parallel on this machine), ``submitit_slurm``
+or ``submitit_local`` (``pip install '.[slurm]'``), ``ray`` (``pip install '.[ray]'``). A run whose
+``results.json`` exists is skipped and one with a checkpoint resumes, so rerunning a sweep's command
+finishes it. See docs/recipes.md, "Sweeps".
 """
 
 from __future__ import annotations
@@ -27,15 +35,18 @@ import torch
 import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
+from hydra.types import RunMode
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_domino.training.checkpoint import CheckpointError, checkpoint_path
 from torchrl_domino.training.config_checks import (
     CONFIG_NAME,
+    GROUPS,
     RECIPES_DIR,
     ConfigError,
     check_overrides,
+    check_sweep,
     encoder_run_overrides,
 )
 from torchrl_domino.training.context_updater import NonFiniteLossError
@@ -58,6 +69,7 @@ from torchrl_domino.training.run_dir import (
 from torchrl_domino.training.run_logger import RunLogger
 
 log = logging.getLogger("torchrl_domino")
+MULTIRUN_FLAGS = ("-m", "--multirun")
 
 
 def resume_overrides(overrides: Sequence[str]) -> list[str]:
@@ -193,33 +205,52 @@ def _title(cfg: DictConfig, trainer: Any) -> str:
     )
 
 
-def _fail(error: BaseException, run_dir: Path) -> SystemExit:
+class RunFailedError(RuntimeError):
+    """A run of a multirun stopped with a one-line error (the launcher reports it; the others go on)."""
+
+
+def _fail(error: BaseException, run_dir: Path, multirun: bool) -> BaseException:
     log.error("error: %s (run directory: %s)", error, run_dir)  # into train.log; stderr gets it below
+    if multirun:  # SystemExit would take the launcher's worker down; Hydra records an Exception per job
+        return RunFailedError(f"{error} (run directory: {run_dir})")
     return SystemExit(f"error: {error}")
+
+
+def _finished(run_dir: Path) -> bool:
+    return (run_dir / "results.json").is_file()
 
 
 def run(cfg: DictConfig) -> None:
     """The Hydra task: build, (resume,) train, print the table, write ``results.json``."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the table
-    log.info("run directory: %s%s", run_dir, " (resuming)" if cfg.resume is not None else "")
+    # In a multirun the directory is named by the run's overrides, so rerunning the sweep's command
+    # finds it again: a finished run is skipped and a killed one continues from its checkpoint.
+    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
+    if multirun and _finished(run_dir):
+        log.info("run directory: %s (finished: results.json exists; skipped)", run_dir)
+        return
+    resuming = cfg.resume is not None or (multirun and checkpoint_path(run_dir).is_file())
+    log.info("run directory: %s%s", run_dir, " (resuming)" if resuming else "")
     torch.manual_seed(cfg.seed)
     try:
-        if cfg.resume is None and checkpoint_path(run_dir).is_file():  # a default-named dir reused
+        if not resuming and checkpoint_path(run_dir).is_file():  # a default-named dir reused
             claim_run_dir(run_dir, overwrite=cfg.overwrite, ignore=HYDRA_FILES)
-        trainer = build_trainer(cfg, run_dir, resuming=cfg.resume is not None)
-        if cfg.resume is not None:
+        trainer = build_trainer(cfg, run_dir, resuming=resuming)
+        if resuming:
             trainer.resume()
     except (ValueError, TypeError, KeyError, InstantiationException) as error:  # RunDirError too
-        raise _fail(_unwrap(error), run_dir) from None
+        raise _fail(_unwrap(error), run_dir, multirun) from None
     try:
         results = trainer.train()
     except NonFiniteLossError as error:
-        raise _fail(error, run_dir) from None
+        raise _fail(error, run_dir, multirun) from None
     choices = HydraConfig.get().runtime.choices
     table = format_table(results, _title(cfg, trainer))
     summary = {
         "algo": choices["algo"],
+        "choices": {group: choices.get(group) for group in GROUPS},
+        "seed": cfg.seed,
         "overrides": list(HydraConfig.get().overrides.task),
         "commit": source_commit(),
         **trainer.counters.__dict__,
@@ -243,12 +274,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         overrides = encoder_run_overrides(resume_overrides(argv))
         # Hydra's own flags (--cfg job, --help, -m, ...) pass through; overrides are key=value or ~key.
-        cfg = check_overrides(
-            [o for o in overrides if not o.startswith("-") and ("=" in o or o.startswith("~"))]
-        )
-        run_dir = explicit_run_dir(overrides)
-        if run_dir is not None and cfg.resume is None and not any(o.startswith("-") for o in overrides):
-            claim_run_dir(run_dir, overwrite=cfg.overwrite)
+        plain = [o for o in overrides if not o.startswith("-") and ("=" in o or o.startswith("~"))]
+        if any(flag in overrides for flag in MULTIRUN_FLAGS):
+            check_sweep(plain)  # every run of the grid, before the launcher starts any
+        else:
+            cfg = check_overrides(plain)
+            run_dir = explicit_run_dir(overrides)
+            if run_dir is not None and cfg.resume is None and not any(o.startswith("-") for o in overrides):
+                claim_run_dir(run_dir, overwrite=cfg.overwrite)
     except (ConfigError, CheckpointError, RunDirError) as error:
         raise SystemExit(f"error: {error}") from None
     sys.argv = [sys.argv[0], *overrides]

@@ -11,15 +11,27 @@ only (never torch), so any RL library can use it::
     env.unwrapped.set_confounders({"mass": 1.5, "damping": 0.4})
     obs, info = env.reset(seed=0)                  # the setting takes effect at this reset
     r = env.unwrapped.reward_fn(obs_batch, action_batch, next_obs_batch)  # numpy or torch
+
+Any other gymnasium MuJoCo env gets the same confounders (``any_mujoco.py``)::
+
+    env = domino_envs.make_confounded("Walker2d-v5", train={"mass": (0.75, 1.0, 1.25)})
+    env_id = domino_envs.register_confounded(None, "Walker2d-v5")  # "domino_envs/Walker2d-m-d-v5"
+
+Such an env has no ``reward_fn`` unless one is passed: its reward is gymnasium's, which the
+observation generally cannot reproduce.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
 from domino_envs.confounders import SPLITS, Confounder, ConfounderSpace, Setting
+
+if TYPE_CHECKING:
+    from domino_envs.any_mujoco import make_confounded, register_confounded
 
 __all__ = [
     "ENV_IDS",
@@ -30,6 +42,8 @@ __all__ = [
     "EnvSpec",
     "Setting",
     "check_env_id",
+    "make_confounded",
+    "register_confounded",
 ]
 
 
@@ -62,10 +76,31 @@ ENV_IDS: tuple[str, ...] = tuple(spec.env_id for spec in ENV_SPECS)
 
 
 def check_env_id(env_id: str) -> str:
-    """Returns ``env_id`` if it is a domino env, else raises ``ValueError`` listing the valid ids."""
-    if env_id not in ENV_IDS:
-        raise ValueError(f"unknown env id {env_id!r}; choose one of {', '.join(ENV_IDS)}")
+    """Returns ``env_id`` if it is a domino env (one of the eight, or one that ``register_confounded``
+    registered in this process), else raises ``ValueError`` listing the valid ids."""
+    if env_id in ENV_IDS:
+        return env_id
+    from domino_envs.any_mujoco import is_registered_confounded
+
+    if not is_registered_confounded(env_id):
+        raise ValueError(
+            f"unknown env id {env_id!r}; choose one of {', '.join(ENV_IDS)}, or an id registered with "
+            "domino_envs.register_confounded"
+        )
     return env_id
+
+
+# make_confounded and register_confounded load on first use: they import mujoco, which the eight ids and
+# check_env_id on them do not need.
+_LAZY = ("make_confounded", "register_confounded")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from domino_envs import any_mujoco
+
+        return getattr(any_mujoco, name)
+    raise AttributeError(f"module 'domino_envs' has no attribute {name!r}")
 
 
 def _register_all() -> None:

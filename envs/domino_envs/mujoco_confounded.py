@@ -10,7 +10,8 @@ At each reset where a new setting is pending, the mixin sets
 always from the stored nominal arrays, so scaling never compounds across resets. It then runs
 ``mj_setConst`` so MuJoCo's derived constants (``body_subtreemass``, inverse weights, ``actuator_acc0``)
 follow the new masses. ``mj_setConst`` overwrites ``qpos`` with ``qpos0``, so it runs *before*
-gymnasium's state reset.
+gymnasium's state reset. :class:`MujocoScaling` holds these rules, once, for any ``MujocoEnv``: the
+eight envs and ``domino_envs.make_confounded`` share it.
 
 The rewards are the locomotion rewards of the T-MCL / CaDM line (see ``LocomotionReward``): a function of
 ``(obs, action, next_obs)`` only, so a model-based planner can score imagined transitions with exactly
@@ -68,17 +69,20 @@ class LocomotionReward:
         return reward
 
 
-class MujocoConfounded(Confounded):
-    """Mixin put before a gymnasium ``MujocoEnv`` subclass in the bases.
+class MujocoScaling(Confounded):
+    """Mixin put before any gymnasium ``MujocoEnv`` subclass in the bases: the confounders' physics.
 
-    Subclasses set ``confounder_space``, ``reward_terms``, ``excluded_positions`` (how many leading
-    ``qpos`` entries the observation drops: x, or x and y), ``gym_kwargs`` (arguments to the gymnasium
-    env) and, for crippled envs, ``cripple_name`` and ``crippled_actuators``.
+    It stores the nominal ``body_mass``, ``body_inertia``, ``dof_damping`` and ``actuator_gear`` once the
+    model exists and, at each reset with a pending setting, applies the rules of this module's docstring
+    (``mass``, ``damping`` and, where ``cripple_name`` is set, the cripple), then ``mj_setConst``. It
+    leaves ``step`` and the reward to the gymnasium env: :class:`MujocoConfounded` adds the locomotion
+    reward of the eight envs, ``domino_envs.any_mujoco`` keeps any MuJoCo env's own.
+
+    Subclasses set ``confounder_space`` (with ``mass`` and ``damping``), ``gym_kwargs`` (arguments to the
+    gymnasium env) and, for crippled envs, ``cripple_name`` and ``crippled_actuators``.
     """
 
     confounder_space: ClassVar[ConfounderSpace]
-    reward_terms: ClassVar[LocomotionReward]
-    excluded_positions: ClassVar[int]
     gym_kwargs: ClassVar[dict[str, Any]] = {}
     cripple_name: ClassVar[str | None] = None
     crippled_actuators: ClassVar[Mapping[int, tuple[int, ...]]] = {}
@@ -93,10 +97,6 @@ class MujocoConfounded(Confounded):
             "actuator_gear": model.actuator_gear.copy(),
         }
         self._init_confounders()
-        # Observation layout: qpos[excluded:] then qvel. The root height is qpos[excluded], the first
-        # observed entry; the forward velocity qvel[0] follows the observed positions.
-        self._obs_z = 0
-        self._obs_vx = model.nq - self.excluded_positions
 
     def _apply(self, setting: Setting) -> None:
         model, data = self.model, self.data  # type: ignore[attr-defined]
@@ -110,6 +110,24 @@ class MujocoConfounded(Confounded):
             if crippled != NO_CRIPPLE:
                 model.actuator_gear[list(self.crippled_actuators[crippled]), :] = 0.0
         mujoco.mj_setConst(model, data)
+
+
+class MujocoConfounded(MujocoScaling):
+    """:class:`MujocoScaling` with the eight envs' locomotion reward, ``reward_fn`` and ``done_fn``.
+
+    Subclasses also set ``reward_terms`` and ``excluded_positions`` (how many leading ``qpos`` entries
+    the observation drops: x, or x and y).
+    """
+
+    reward_terms: ClassVar[LocomotionReward]
+    excluded_positions: ClassVar[int]
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        # Observation layout: qpos[excluded:] then qvel. The root height is qpos[excluded], the first
+        # observed entry; the forward velocity qvel[0] follows the observed positions.
+        self._obs_z = 0
+        self._obs_vx = self.model.nq - self.excluded_positions  # type: ignore[attr-defined]
 
     # -- dynamics and reward --------------------------------------------------------------------
     def step(self, action: np.ndarray):

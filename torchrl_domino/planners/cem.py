@@ -109,6 +109,11 @@ class CEMPlanner(TensorDictModuleBase):
         low, high = torch.as_tensor(action_low).float(), torch.as_tensor(action_high).float()
         if low.shape != high.shape or not bool((low < high).all()):
             raise ValueError(f"action bounds must have one shape and low < high; got {low} and {high}")
+        if not callable(reward_fn):
+            raise ValueError(
+                f"reward_fn={reward_fn!r} is not callable; the planner needs the env's exact reward "
+                "r(obs, action, next_obs) (an env without one, such as make_confounded's default, is for PPO)"
+            )
         self.dynamics = dynamics
         self.reward_fn = reward_fn
         self.context_encoder = context_encoder

@@ -14,6 +14,7 @@ defaults:
   - budget: paper
   - algo_budget: ${algo}_${budget}   # the budget's sizes for this algo (algo_budget/<algo>_<budget>.yaml)
   - recipe: null
+  - override hydra/launcher: joblib  # `-m` runs the grid in parallel here; submitit_slurm or ray elsewhere
 
 seed: 0          # seeds torch, the planner, the batch sampler and every env
 progress: true   # tqdm bars on collection, training and evaluation
@@ -23,8 +24,17 @@ overwrite: false # true: a hydra.run.dir that holds an earlier run is cleared in
 hydra:
   run:
     dir: runs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.loss}_${hydra:runtime.choices.env}_s${seed}
+  # A multirun's runs go in <sweep.dir>/<its overrides>, e.g. multirun/env=pendulum_m_l,recipe=mb_mino,seed=1:
+  # the same command finds the same directories again, so a rerun skips finished runs and resumes killed
+  # ones (docs/recipes.md, "Sweeps").
+  sweep:
+    dir: multirun
+    subdir: ${hydra.job.override_dirname}
   job:
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [progress, logger, overwrite]  # how a run reports, not what it runs
   job_logging:  # Hydra's default, with plain lines on the console (train.log keeps the timestamps)
     formatters:
       plain:

@@ -8,6 +8,9 @@ of the value it replaces (an int may replace a float; anything may replace ``nul
 
 from __future__ import annotations
 
+import importlib.util
+import itertools
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -15,10 +18,17 @@ from typing import Any
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override
 from hydra.errors import HydraException
+from hydra.utils import get_class
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from torchrl_domino.training.envs import registered_episode_len
+from torchrl_domino.training.envs import (
+    confounded_env_id,
+    env_info,
+    registered_episode_len,
+    require_reward_fn,
+)
 from torchrl_domino.training.ppo import paper_ppo_frames
 
 RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
@@ -42,6 +52,19 @@ RUN_KEYS_WITHOUT_DEFAULT_TYPE = ("resume",)
 # (algo/ppo.yaml) per env through these resolvers.
 OmegaConf.register_new_resolver("domino_paper_ppo_frames", paper_ppo_frames, replace=True)
 OmegaConf.register_new_resolver("domino_registered_episode_len", registered_episode_len, replace=True)
+# env/mujoco.yaml's env_id: registers the confounded gymnasium MuJoCo env of env.gym_id, env.train and
+# env.test, and gives its id, so everything that reads ${env.env_id} finds it registered.
+OmegaConf.register_new_resolver("domino_confounded_env_id", confounded_env_id, replace=True)
+
+
+# hydra/launcher options → (the module it needs, the extra that installs it).
+LAUNCHERS = {
+    "basic": (None, None),
+    "joblib": ("hydra_plugins.hydra_joblib_launcher", None),
+    "submitit_local": ("hydra_plugins.hydra_submitit_launcher", "slurm"),
+    "submitit_slurm": ("hydra_plugins.hydra_submitit_launcher", "slurm"),
+    "ray": ("ray", "ray"),
+}
 
 
 class ConfigError(ValueError):
@@ -141,21 +164,116 @@ def _check_key(base: DictConfig, key: str, value: Any) -> None:
         )
 
 
-def check_overrides(overrides: Sequence[str]) -> DictConfig:
-    """Checks every override and returns the composed config; raises :class:`ConfigError`."""
-    parsed = OverridesParser.create().parse_overrides(list(overrides))
-    group_overrides = []
+def _groups_and_keys(parsed: Sequence[Override]) -> tuple[list[Override], list[Override]]:
+    """The group choices (``env=...``; checked against the options) and the keys to type-check."""
+    groups, keys = [], []
     for override in parsed:
         key = override.key_or_group
         if key in GROUPS and override.package is None:
-            _check_group(key, override.value())
-            group_overrides.append(override.input_line)
-    base = compose_config(group_overrides)
-    for override in parsed:
-        key = override.key_or_group
-        if key in GROUPS or key.startswith("hydra.") or key.startswith("hydra/"):
+            groups.append(override)
+        elif key.startswith(("hydra.", "hydra/")):
             continue
-        if override.is_add() or override.is_force_add() or override.is_delete():
-            continue  # the user asked for a new key (+key) or a removal (~key) explicitly
-        _check_key(base, key, override.value())
-    return compose_config(list(overrides))
+        elif not (override.is_add() or override.is_force_add() or override.is_delete()):
+            keys.append(override)  # +key / ~key: the user asked for a new key or a removal explicitly
+    return groups, keys
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:  # its parent package is missing
+        return False
+
+
+def _check_launcher(parsed: Sequence[Override]) -> None:
+    for override in parsed:
+        if override.key_or_group != "hydra/launcher":
+            continue
+        choice = override.value()
+        if choice not in LAUNCHERS:
+            raise ConfigError(
+                f"hydra/launcher={choice} is not a launcher; choose one of {', '.join(LAUNCHERS)}"
+            )
+        module, extra = LAUNCHERS[choice]
+        if module is not None and not _installed(module):
+            raise ConfigError(
+                f"hydra/launcher={choice} is not installed; pip install 'torchrl-domino[{extra}]'"
+            )
+
+
+def check_overrides(overrides: Sequence[str]) -> DictConfig:
+    """Checks every override and returns the composed config; raises :class:`ConfigError`."""
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    _check_launcher(parsed)
+    groups, keys = _groups_and_keys(parsed)
+    for override in groups:
+        _check_group(override.key_or_group, override.value())
+    base = compose_config([override.input_line for override in groups])
+    for override in keys:
+        _check_key(base, override.key_or_group, override.value())
+    cfg = compose_config(list(overrides))
+    _check_confounded_env(cfg)
+    return cfg
+
+
+def _is_model_based(cfg: DictConfig) -> bool:
+    from torchrl_domino.training.model_based import ModelBasedTrainer
+
+    try:
+        return issubclass(get_class(str(OmegaConf.select(cfg, "algo._target_"))), ModelBasedTrainer)
+    except Exception:  # not a class: the entry point reports it
+        return False
+
+
+def _check_confounded_env(cfg: DictConfig) -> None:
+    """env=mujoco: a one-line error, before the run directory exists, for a bad ``env.gym_id``,
+    ``env.train`` or ``env.test`` (rather than OmegaConf's multi-line one when the run resolves
+    ``env.env_id``), and for a model-based recipe, whose planner needs a ``reward_fn`` such an env lacks."""
+    env = cfg.get("env")
+    if not isinstance(env, DictConfig) or "gym_id" not in env:
+        return
+    try:
+        env_id = confounded_env_id(env.gym_id, env.get("train"), env.get("test"))
+        if _is_model_based(cfg):
+            require_reward_fn(env_info(env_id))
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def _line(override: Override, value: str) -> str:
+    prefix = (
+        "~" if override.is_delete() else "++" if override.is_force_add() else "+" if override.is_add() else ""
+    )
+    return f"{prefix}{override.get_key_element().lstrip('+~')}={value}"
+
+
+def sweep_values(override: Override) -> list[str]:
+    """The override lines one sweep override stands for: ``seed=0,1`` → ``[seed=0, seed=1]``."""
+    if not override.is_sweep_override():
+        return [override.input_line]
+    return [_line(override, value) for value in override.sweep_string_iterator()]
+
+
+def check_sweep(overrides: Sequence[str]) -> int:
+    """Checks a multirun's overrides (``recipe=mb_domino,mb_mino seed=0,1,2 ...``); returns its run count.
+
+    Every combination of the swept groups is composed once, and each value of every other override is
+    type-checked against it, so a bad value anywhere in the grid stops the sweep before any run starts.
+    Raises :class:`ConfigError`.
+    """
+    parsed = OverridesParser.create().parse_overrides(list(overrides))
+    if any(override.key_or_group == "resume" for override in parsed):
+        raise ConfigError("resume= continues one run; rerun a sweep's own command to resume the sweep")
+    _check_launcher(parsed)
+    groups, keys = _groups_and_keys(parsed)
+    for override in groups:
+        for line in sweep_values(override):
+            _check_group(override.key_or_group, line.split("=", 1)[1])
+    first_of_the_rest = [sweep_values(o)[0] for o in parsed if o not in groups]
+    for combination in itertools.product(*(sweep_values(o) for o in groups)):
+        base = compose_config(list(combination))
+        for override in keys:
+            for value in override.sweep_iterator() if override.is_sweep_override() else [override.value()]:
+                _check_key(base, override.key_or_group, value)
+        _check_confounded_env(compose_config([*combination, *first_of_the_rest]))
+    return math.prod(len(sweep_values(o)) for o in parsed)

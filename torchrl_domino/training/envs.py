@@ -100,6 +100,28 @@ def make_evaluation_env(
     )
 
 
+def confounded_env_id(
+    gym_id: str,
+    train: Mapping[str, Sequence[float]] | None = None,
+    test: Mapping[str, Sequence[float]] | None = None,
+) -> str:
+    """Registers ``domino_envs.make_confounded(gym_id, train, test)`` under its default id and returns
+    the id (``Walker2d-v5`` -> ``domino_envs/Walker2d-m-d-v5``). ``recipes/env/mujoco.yaml`` computes
+    ``env.env_id`` with it (the resolver ``${domino_confounded_env_id:...}``), so every value that reads
+    ``${env.env_id}`` finds the env registered, in whichever process resolves the config."""
+    return domino_envs.register_confounded(None, gym_id, train, test)
+
+
+def require_reward_fn(info: EnvInfo) -> None:
+    """Raises ``ValueError`` unless the env has the exact ``reward_fn`` that a model-based planner needs."""
+    if info.reward_fn is None:
+        raise ValueError(
+            f"{info.env_id} has no reward_fn, and the model-based recipe's planner needs the env's exact "
+            "reward as a function of (obs, action, next_obs); train it with a PPO recipe "
+            "(recipe=ppo_domino), or register it with domino_envs.register_confounded(..., reward_fn=...)"
+        )
+
+
 def registered_episode_len(env_id: str) -> int:
     """The episode length ``env_id`` is registered with: 200 for Pendulum, 500 for CartPole and Hopper,
     1000 for the other MuJoCo envs. The model-free recipe evaluates and pre-trains on full episodes, as
@@ -113,18 +135,40 @@ class DominoEnvFactory:
     """The env of a recipe: which domino env, how long its episodes are, how many copies collect.
 
     Args:
-        env_id: one of ``domino_envs.ENV_IDS``.
+        env_id: one of ``domino_envs.ENV_IDS``, or an id registered with
+            ``domino_envs.register_confounded``; with ``gym_id``, the id to register it under (``None``:
+            ``domino_envs/<Name>-m-d-v<N>``).
         episode_len: steps per episode (the model-based recipe collects 200-step trajectories).
         history_len: H_past of ``HistoryStack`` (the encoder's).
         num_workers: ``ParallelEnv`` workers for the model-free recipe's collection (one per core).
+        gym_id: any gymnasium MuJoCo id (``"Walker2d-v5"``): the env is then
+            ``domino_envs.make_confounded(gym_id, train, test)``, registered (``recipes/env/mujoco.yaml``).
+        train / test: with ``gym_id``, confounder name (``mass``, ``damping``) -> value set (``None``,
+            or a name left out: the paper's MuJoCo sets).
     """
 
-    env_id: str
+    env_id: str | None = None
     episode_len: int = 200
     history_len: int = 10
     num_workers: int = 2
+    gym_id: str | None = None
+    train: Mapping[str, Sequence[float]] | None = None
+    test: Mapping[str, Sequence[float]] | None = None
 
     def __post_init__(self) -> None:
+        if self.gym_id is not None:
+            env_id = domino_envs.register_confounded(self.env_id, self.gym_id, self.train, self.test)
+            sets = gym.spec(env_id).kwargs  # the checked sets, as plain tuples
+            object.__setattr__(self, "env_id", env_id)
+            object.__setattr__(self, "train", sets["train"])
+            object.__setattr__(self, "test", sets["test"])
+        elif self.env_id is None:
+            raise ValueError("env.env_id=None: give a domino env id, or a gymnasium MuJoCo id as env.gym_id")
+        elif self.train is not None or self.test is not None:
+            raise ValueError(
+                f"env.train / env.test are for env.gym_id (a confounded gymnasium MuJoCo env); "
+                f"{self.env_id} has its own sets"
+            )
         domino_envs.check_env_id(self.env_id)
         check_positive_ints(
             "env.", episode_len=self.episode_len, history_len=self.history_len, num_workers=self.num_workers
@@ -153,12 +197,13 @@ class EnvInfo:
     action_low: list[float]
     action_high: list[float]
     confounder_space: ConfounderSpace
-    reward_fn: object
-    done_fn: object
+    reward_fn: object | None  # None: no exact reward (a generic MuJoCo env), so no planner
+    done_fn: object | None  # None: the planner assumes no termination
 
 
 def env_info(env_id: str) -> EnvInfo:
-    """Shapes, bounds, confounders and the batched reward/termination functions of ``env_id``."""
+    """Shapes, bounds, confounders and the batched reward/termination functions of ``env_id``
+    (``None`` where the env has none: ``domino_envs.make_confounded`` without ``reward_fn=``)."""
     domino_envs.check_env_id(env_id)
     gym_env = gym.make(env_id)
     unwrapped = gym_env.unwrapped
@@ -169,8 +214,8 @@ def env_info(env_id: str) -> EnvInfo:
         action_low=[float(x) for x in gym_env.action_space.low],
         action_high=[float(x) for x in gym_env.action_space.high],
         confounder_space=unwrapped.confounder_space,
-        reward_fn=unwrapped.reward_fn,
-        done_fn=unwrapped.done_fn,
+        reward_fn=getattr(unwrapped, "reward_fn", None),
+        done_fn=getattr(unwrapped, "done_fn", None),
     )
     gym_env.close()
     return info

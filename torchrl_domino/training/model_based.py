@@ -48,7 +48,7 @@ from torchrl_domino.training.collection import (
     schedule_collection,
 )
 from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
-from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
+from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings, require_reward_fn
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
 from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.normalizers import fit_normalizers
@@ -165,6 +165,8 @@ class ModelBasedTrainer:
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
+        info = env_factory.info()
+        require_reward_fn(info)  # the planner scores imagined transitions with the env's exact reward
         contrastive = context_model.loss.infonce_loss is not None  # only InfoNCE needs negatives
         _check_budget(
             env_factory,
@@ -197,7 +199,6 @@ class ModelBasedTrainer:
         self.progress = progress
         self.counters = RunCounters()
 
-        info = env_factory.info()
         self.info = info
         self.planner_generator = torch.Generator().manual_seed(seed + 1)
         self.sampler_generator = torch.Generator().manual_seed(seed + 2)
@@ -260,9 +261,14 @@ class ModelBasedTrainer:
             "rng": rng_states(self.planner_generator, self.sampler_generator),
         }
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
+    def load_modules(self, modules: dict[str, dict[str, Any]]) -> None:
+        """Loads a checkpoint's ``"modules"`` (the encoders' and the dynamics' state dicts) and nothing
+        else: what ``python -m torchrl_domino.analyze`` needs of a finished run."""
         for name, module in self._modules().items():
-            module.load_state_dict(state["modules"][name])
+            module.load_state_dict(modules[name])
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.load_modules(state["modules"])
         self.updater.load_state_dict(state["optimizers"])
         if state["buffer"] is not None:
             self.buffer.extend(state["buffer"])

@@ -68,3 +68,15 @@ def claim_run_dir(run_dir: Path, overwrite: bool, ignore: Sequence[str] = ()) ->
             shutil.rmtree(path)
         else:
             path.unlink()
+
+
+def multirun_subdir(overrides: Sequence[str], exclude_keys: Sequence[str]) -> str:
+    """The directory name a multirun gives the run of these overrides (``hydra.job.override_dirname``).
+
+    Hydra computes it inside the launcher; scripts that prepare a sweep's directories (to seed them with
+    committed summaries) need the same name before the sweep starts. Hydra's own function is private
+    (``hydra._internal``), and its rule is this: the overrides, without ``exclude_keys``, sorted, joined by
+    commas.
+    """
+    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in exclude_keys]
+    return ",".join(sorted(kept))

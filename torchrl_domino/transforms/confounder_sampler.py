@@ -117,14 +117,15 @@ class ConfounderSampler(Transform):
         return self._env().confounder_space
 
     @property
-    def reward_fn(self) -> Callable[..., Any]:
-        """The env's batched reward ``reward_fn(obs, action, next_obs)`` ``[..., d] -> [...]``."""
-        return self._env().reward_fn
+    def reward_fn(self) -> Callable[..., Any] | None:
+        """The env's batched reward ``reward_fn(obs, action, next_obs)`` ``[..., d] -> [...]`` (``None``
+        for an env without an exact one: ``domino_envs.make_confounded``'s default)."""
+        return getattr(self._env(), "reward_fn", None)
 
     @property
-    def done_fn(self) -> Callable[..., Any]:
-        """The env's batched termination rule ``done_fn(next_obs)`` ``[..., o] -> [...]``."""
-        return self._env().done_fn
+    def done_fn(self) -> Callable[..., Any] | None:
+        """The env's batched termination rule ``done_fn(next_obs)`` ``[..., o] -> [...]`` (or ``None``)."""
+        return getattr(self._env(), "done_fn", None)
 
     @staticmethod
     def _as_setting_list(settings: Any) -> list[Mapping[str, float]] | None:

@@ -1,0 +1,170 @@
+"""``python -m torchrl_domino.report``: tables and curves from run summaries written by hand (no training),
+the committed docs' tables, and the reproduction grids' committed summaries."""
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_domino.report import find_runs, main, mean_std, plot_curves, report, update_document
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def write_summary(path: Path, algo: str, recipe: str, env: str, seed: int, returns, extra=()) -> None:
+    """A run summary as ``train.py`` writes it: ``returns`` is [(train, test)] per evaluation."""
+    history = [
+        {
+            "scalars": {
+                "collect/frames": 100.0 * (i + 1),
+                "eval/train/return": train,
+                "eval/test/return": test,
+                "eval/test/one_step_mse": 0.5,
+                "eval/test/multi_step_mse": 2.0,
+            },
+            "results": [],
+        }
+        for i, (train, test) in enumerate(returns)
+    ]
+    overrides = [f"recipe={recipe}", f"env={env}", "budget=paper", f"seed={seed}", "logger=csv", *extra]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"algo": algo, "overrides": overrides, "seconds": 60.0, "history": history}))
+
+
+def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
+    write_summary(
+        tmp_path / "a" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 0, [(-900, -1000), (-400, -500)]
+    )
+    write_summary(
+        tmp_path / "b" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 1, [(-900, -1000), (-600, -700)]
+    )
+    write_summary(tmp_path / "c" / "results.json", "ppo", "ppo_none", "pendulum_m_l", 0, [(-800, -900)])
+    lines = report(find_runs([tmp_path])).splitlines()
+    # over seeds 0 and 1, the last evaluation: train (-400, -600), test (-500, -700); the mean of the
+    # last 5 (here both) evaluations: train (-650, -750), test (-750, -850)
+    assert (
+        lines[2] == "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 141 | -600 ± 141 | -700 ± 71 | -800 ± 71 | 60 |"
+    )
+    assert lines[3] == "| pendulum_m_l | plain PPO | 1 | -800 | -900 | -800 | -900 | 60 |"
+    assert len(lines) == 4
+
+
+def test_runs_are_found_by_their_summary_not_their_path_and_variants_get_rows(tmp_path):
+    # the committed layout and a multirun's, mixed; the same run in both is counted once
+    write_summary(
+        tmp_path / "results" / "pendulum_m_l" / "domino" / "seed0.json",
+        "mb",
+        "mb_domino",
+        "pendulum_m_l",
+        0,
+        [(-300, -400)],
+    )
+    write_summary(
+        tmp_path / "multirun" / "x" / "results.json", "mb", "mb_domino", "pendulum_m_l", 0, [(-300, -400)]
+    )
+    write_summary(
+        tmp_path / "multirun" / "y" / "results.json", "mb", "mb_domino", "pendulum_m_l", 1, [(-100, -200)]
+    )
+    variant = tmp_path / "multirun" / "z" / "results.json"
+    write_summary(variant, "mb", "mb_domino", "pendulum_m_l", 0, [(0, 0)], extra=["encoder=mlp"])
+    (tmp_path / "results" / "notes.json").write_text("[1, 2]")  # not a run summary: ignored
+    runs = find_runs([tmp_path])
+    assert sorted((run.label, run.seed) for run in runs) == [
+        ("DOMINO", 0),
+        ("DOMINO", 1),
+        ("DOMINO [encoder=mlp]", 0),
+    ]
+    lines = report(runs).splitlines()
+    assert lines[2].startswith("| pendulum_m_l | DOMINO | 2 | -300 ± 141 | 0.5 ± 0 | 2 ± 0 | -200 ± 141 |")
+    assert lines[3].startswith("| pendulum_m_l | DOMINO [encoder=mlp] | 1 | 0 |")
+
+
+def test_several_algos_or_budgets_make_titled_tables(tmp_path):
+    write_summary(tmp_path / "m" / "seed0.json", "mb", "mb_none", "halfcheetah_m_d", 0, [(1, 2)])
+    write_summary(tmp_path / "p" / "seed0.json", "ppo", "ppo_none", "halfcheetah_m_d", 0, [(1, 2)])
+    text = report(find_runs([tmp_path]))
+    assert "**mb, budget `paper`**" in text and "**ppo, budget `paper`**" in text
+    assert "| halfcheetah_m_d | no context | 1 |" in text and "| halfcheetah_m_d | plain PPO | 1 |" in text
+
+
+def test_a_document_block_is_regenerated_and_a_stale_one_is_caught(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    write_summary(tmp_path / "runs" / "seed0.json", "mb", "mb_tmcl", "pendulum_m_l", 0, [(-10, -20)])
+    document = tmp_path / "results.md"
+    document.write_text("# R\n\n<!-- report: runs -->\n| typed by hand |\n<!-- /report -->\n\ntext\n")
+    with pytest.raises(SystemExit, match=r"stale report tables for runs; run --update"):
+        main(["--check", str(document)])
+    main(["--update", str(document)])
+    text = document.read_text()
+    assert "| pendulum_m_l | T-MCL | 1 | -20 |" in text and text.endswith("<!-- /report -->\n\ntext\n")
+    main(["--check", str(document)])  # fresh now
+    assert (
+        update_document(text, lambda directory: "x")
+        == "# R\n\n<!-- report: runs -->\nx\n<!-- /report -->\n\ntext\n"
+    )
+
+
+def test_the_docs_tables_are_the_reports_output_of_the_committed_summaries(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    main(["--check", "docs/results.md"])  # exits 1 if a table was typed or edited by hand
+
+
+def test_the_curves_are_one_figure_per_algo_and_budget(tmp_path):
+    pytest.importorskip("matplotlib")
+    write_summary(
+        tmp_path / "a" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 0, [(-900, -1000), (-400, -500)]
+    )
+    write_summary(
+        tmp_path / "b" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 1, [(-800, -900), (-500, -600)]
+    )
+    (figure,) = plot_curves(find_runs([tmp_path]), tmp_path / "out", dpi=50)
+    assert figure.name == "curves_ppo_paper.png" and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    assert Image.open(figure).size == (500, 170)  # figsize (10, 3.4 × 1 env) at 50 dpi
+
+
+def test_bad_input_is_a_one_line_error(tmp_path):
+    with pytest.raises(SystemExit, match="no run summary"):
+        main([str(tmp_path)])
+    with pytest.raises(SystemExit, match="is not a directory"):
+        main([str(tmp_path / "missing")])
+
+
+def test_returns_are_whole_numbers_and_small_errors_keep_their_digits():
+    assert mean_std([-618.8]) == "-619"
+    assert mean_std([-400.0, -800.0]) == "-600 ± 283"
+    assert mean_std([0.0123, 0.0125]) == "0.0124 ± 0.00014"
+
+
+def test_a_grid_seeds_its_multirun_with_the_committed_summaries_and_commits_new_ones(tmp_path, monkeypatch):
+    """On a fresh machine a reproduction script puts the committed summaries where the multirun looks,
+    so only the cells missing everywhere run; after it, new summaries are copied to the committed tree."""
+    import sweep
+    from reproduce_mb import MODEL_BASED
+
+    out, results = tmp_path / "runs", tmp_path / "results"
+    committed = results / "mb_smoke" / "pendulum_m_l" / "domino" / "seed0.json"
+    write_summary(committed, "mb", "mb_domino", "pendulum_m_l", 0, [(-1, -2)])
+    commands = []
+
+    def fake_run(command, cwd):  # the multirun: it finishes the one cell not committed
+        commands.append(command)
+        (out / "budget=smoke,env=pendulum_m_l,recipe=mb_none,seed=0").mkdir(parents=True)
+        shutil.copyfile(
+            committed, out / "budget=smoke,env=pendulum_m_l,recipe=mb_none,seed=0" / "results.json"
+        )
+        return type("Done", (), {"returncode": 0})()
+
+    monkeypatch.setattr(sweep.subprocess, "run", fake_run)
+    MODEL_BASED.main("", ["--budget", "smoke", "--envs", "pendulum_m_l", "--methods", "domino", "none",
+                          "--seeds", "0", "--out", str(out), "--results", str(results)])  # fmt: skip
+    (command,) = commands
+    assert command[3:8] == ["-m", "recipe=mb_domino,mb_none", "env=pendulum_m_l", "seed=0", "budget=smoke"]
+    assert f"hydra.sweep.dir={out}" in command and "hydra/launcher=joblib" in command
+    restored = out / "budget=smoke,env=pendulum_m_l,recipe=mb_domino,seed=0" / "results.json"
+    assert restored.read_text() == committed.read_text()  # so the multirun skips it
+    assert (results / "mb_smoke" / "pendulum_m_l" / "none" / "seed0.json").is_file()

@@ -67,7 +67,13 @@ from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.planners import CEMPlanner
-from torchrl_domino.probing import collect_random_episodes, episode_contexts, ridge_r2, train_context_model
+from torchrl_domino.probing import (
+    collect_random_episodes,
+    episode_contexts,
+    per_head_r2,
+    ridge_r2,
+    train_context_model,
+)
 from torchrl_domino.training import fit_normalizers
 from torchrl_domino.training.config_checks import compose_config
 from torchrl_domino.training.envs import env_info
@@ -328,10 +334,7 @@ def probe_scores(
             predicted = mlp_probe(train_c.flatten(1), train_y[:, i], test_c.flatten(1), False)
             scores["mlp"].setdefault(name, {})[split] = r2(predicted, test_y[:, i])
         if split == "held_out" and train_c.shape[1] > 1:
-            matrix = [
-                [float(v) for v in ridge_r2(train_c[:, h], train_y, test_c[:, h], test_y)]
-                for h in range(train_c.shape[1])
-            ]
+            matrix = per_head_r2(train_c, train_y, test_c, test_y).tolist()
             scores["per_head"] = matrix
             scores["disentanglement"] = {
                 name: (lambda col: col[0] - col[1])(sorted((row[i] for row in matrix), reverse=True))

@@ -4,7 +4,9 @@ A probe is a ridge regression from a context (one head, or all heads flattened) 
 confounders, fitted on the contexts of training episodes and scored (R², per confounder) on held-out
 episodes. It is how the learning test checks that the encoder learned something, and how
 ``benchmarks/disentanglement.py`` measures which head tracks which confounder (the paper's claim that
-each disentangled context vector follows one confounder, Sec. 5.4).
+each disentangled context vector follows one confounder, Sec. 5.4). ``python -m torchrl_domino.analyze``
+draws the same per-head matrix for a trained run, scored on settings the probe never saw
+(:func:`leave_one_group_out_r2`).
 
 The helpers also cover the experiment around the probe: collect random-action episodes through the
 project's own pipeline (``GymEnv`` + ``ConfounderSampler``, a TorchRL ``Collector``, a replay buffer),
@@ -94,14 +96,9 @@ def episode_contexts(
     return encode_context(encoder, rows), rows[keys.CONFOUNDERS], rows[keys.TRAJ_IDS]
 
 
-def ridge_r2(
-    train_x: Tensor,
-    train_y: Tensor,
-    test_x: Tensor,
-    test_y: Tensor,
-    ridge: float = 1.0,
-) -> Tensor:
-    """R² per target ``[n]`` of a ridge regression fitted on ``train`` and scored on ``test``.
+def ridge_predict(train_x: Tensor, train_y: Tensor, test_x: Tensor, ridge: float = 1.0) -> Tensor:
+    """Predictions ``[M_test, n]`` of a ridge regression from ``train_x`` ``[M, d]`` to ``train_y``
+    ``[M, n]``, at ``test_x``.
 
     Features are standardised with the training statistics; the intercept is not penalised.
     """
@@ -110,9 +107,56 @@ def ridge_r2(
     target_mean = train_y.mean(0)
     gram = train_x.T @ train_x + ridge * torch.eye(train_x.shape[1], dtype=train_x.dtype)
     weights = torch.linalg.solve(gram, train_x.T @ (train_y - target_mean))
-    residual = test_x @ weights + target_mean - test_y
-    total = (test_y - test_y.mean(0)).pow(2).sum(0)
-    return 1 - residual.pow(2).sum(0) / total
+    return test_x @ weights + target_mean
+
+
+def r2_scores(predicted: Tensor, target: Tensor) -> Tensor:
+    """R² per target ``[n]`` of ``predicted`` against ``target`` (both ``[M, n]``); NaN where the target
+    does not vary (R² is undefined there)."""
+    total = (target - target.mean(0)).pow(2).sum(0)
+    r2 = 1 - (predicted - target).pow(2).sum(0) / total
+    return torch.where(total > 0, r2, torch.full_like(r2, float("nan")))
+
+
+def ridge_r2(
+    train_x: Tensor,
+    train_y: Tensor,
+    test_x: Tensor,
+    test_y: Tensor,
+    ridge: float = 1.0,
+) -> Tensor:
+    """R² per target ``[n]`` of a ridge regression fitted on ``train`` and scored on ``test``
+    (:func:`ridge_predict`, then :func:`r2_scores`)."""
+    return r2_scores(ridge_predict(train_x, train_y, test_x, ridge), test_y)
+
+
+def per_head_r2(
+    train_c: Tensor, train_y: Tensor, test_c: Tensor, test_y: Tensor, ridge: float = 1.0
+) -> Tensor:
+    """The head × confounder matrix ``[N, n]``: R² of a ridge probe from each head alone
+    (``train_c[:, i]`` of contexts ``[M, N, m]``) to every confounder."""
+    return torch.stack(
+        [ridge_r2(train_c[:, i], train_y, test_c[:, i], test_y, ridge) for i in range(train_c.shape[1])]
+    )
+
+
+def leave_one_group_out_r2(x: Tensor, y: Tensor, groups: Tensor, ridge: float = 1.0) -> Tensor:
+    """R² per target ``[n]`` of ridge probes scored on groups they never saw.
+
+    For each group (e.g. a setting id) a probe is fitted on the rows ``x`` ``[M, d]`` / ``y`` ``[M, n]``
+    of every other group and predicts that group's rows; R² is computed on all predictions together.
+    Unlike a split by episodes, a probe cannot score well by telling the groups apart: it must map
+    the features to the targets in a way that carries over to a new setting. NaN with fewer than two
+    groups.
+    """
+    values = groups.unique()
+    if values.numel() < 2:
+        return torch.full((y.shape[1],), float("nan"), dtype=y.dtype)
+    predicted = torch.empty_like(y)
+    for value in values:
+        held_out = groups == value
+        predicted[held_out] = ridge_predict(x[~held_out], y[~held_out], x[held_out], ridge)
+    return r2_scores(predicted, y)
 
 
 @dataclass(frozen=True)
@@ -136,10 +180,7 @@ def probe_contexts(
     train_c, train_y, _ = episode_contexts(encoder, train_data, history_len)
     test_c, test_y, _ = episode_contexts(encoder, test_data, history_len)
     all_heads = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y, ridge)
-    per_head = torch.stack(
-        [ridge_r2(train_c[:, i], train_y, test_c[:, i], test_y, ridge) for i in range(train_c.shape[1])]
-    )
-    return ProbeResult(names, all_heads, per_head)
+    return ProbeResult(names, all_heads, per_head_r2(train_c, train_y, test_c, test_y, ridge))
 
 
 @dataclass(frozen=True)

@@ -101,6 +101,28 @@ def prediction_errors(
 
 
 @torch.no_grad()
+def rollout_first_episodes(
+    env: EnvBase,
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    episode_len: int,
+    progress: bool = True,
+    description: str = "evaluating",
+) -> tuple[TensorDictBase, Tensor]:
+    """One batched rollout of ``policy`` for ``episode_len`` steps in every env of ``env``, with a tqdm
+    bar over the steps: the rollout ``[B, T]`` and the mask ``[B, T]`` of each env's first episode."""
+    bar = tqdm(total=episode_len, desc=description, leave=False, disable=not progress)
+    rollout = env.rollout(
+        episode_len,
+        policy,
+        break_when_any_done=False,
+        break_when_all_done=True,
+        callback=lambda *_: bar.update(1),
+    )
+    bar.close()
+    return rollout, first_episode_mask(rollout["next", "done"].squeeze(-1))
+
+
+@torch.no_grad()
 def evaluate_settings(
     env: EnvBase,
     policy: Callable[[TensorDictBase], TensorDictBase],
@@ -120,16 +142,7 @@ def evaluate_settings(
     ``confounder_names`` name the entries of the ``confounders`` key. Without ``dynamics`` (a model-free
     policy) the prediction errors are NaN.
     """
-    bar = tqdm(total=episode_len, desc=description, leave=False, disable=not progress)
-    rollout = env.rollout(
-        episode_len,
-        policy,
-        break_when_any_done=False,
-        break_when_all_done=True,
-        callback=lambda *_: bar.update(1),
-    )
-    bar.close()
-    valid = first_episode_mask(rollout["next", "done"].squeeze(-1))
+    rollout, valid = rollout_first_episodes(env, policy, episode_len, progress, description)
     returns = (rollout["next", "reward"].squeeze(-1) * valid).sum(-1)
     if dynamics is not None:
         one_step, multi_step = prediction_errors(

@@ -174,6 +174,17 @@ class PPOTrainer:
         # become one Compose.
         return TransformedEnv(env, Compose(*transforms), auto_unwrap=True) if transforms else env
 
+    def with_context(self, env: EnvBase) -> EnvBase:
+        """``env`` with the frozen encoder's ``ContextTransform`` on top (what the actor reads), or
+        ``env`` itself for plain PPO: how ``python -m torchrl_domino.analyze`` runs the policy."""
+        return self._with_context(env)
+
+    def load_policy(self, state: dict[str, Any]) -> None:
+        """Loads a checkpoint's encoder and actor-critic (not the optimizer, counters or RNG states)."""
+        if self.encoder is not None and state["encoder"] is not None:
+            self.encoder.load_state_dict(state["encoder"])
+        self.loss_module.load_state_dict(state["loss_module"])
+
     def _env_built(self) -> EnvBase:
         if getattr(self, "_collection_env", None) is None:
             self._collection_env = self._with_context(self.env_factory.collection_env("train"), RewardSum())
@@ -205,9 +216,7 @@ class PPOTrainer:
         found = {k: state.get(k) for k in expected}
         if found != expected:
             raise ValueError(f"checkpoint in {self.run_dir} is from a {found} run; this run is {expected}")
-        if self.encoder is not None and state["encoder"] is not None:
-            self.encoder.load_state_dict(state["encoder"])
-        self.loss_module.load_state_dict(state["loss_module"])
+        self.load_policy(state)
         self.optimizer.load_state_dict(state["optimizer"])
         self.counters = PPOCounters(**state["counters"])
         restore_rng_states(state["rng"], self.minibatch_generator)

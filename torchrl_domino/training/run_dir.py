@@ -25,6 +25,7 @@ RUN_FILES = (
     "csv",
     "wandb",
     WANDB_RUN_ID_FILE,
+    "analysis",  # python -m torchrl_domino.analyze's figures
 )
 
 

@@ -103,6 +103,17 @@ class RunLogger:
             for name, value in metrics.items():
                 logger.log_scalar(name, float(value), step=step)
 
+    def log_images(self, images: Mapping[str, str | Path], step: int) -> None:
+        """Logs image files (PNG) at ``step`` to wandb, each under its key (``analysis/contexts_pca``);
+        the CSV backend has no images and skips them."""
+        for logger in self.loggers:
+            if isinstance(logger, WandbLogger):
+                import wandb  # here, not at the top: a csv-only run never loads wandb
+
+                with _preserved_environment():
+                    media = {name: wandb.Image(str(path)) for name, path in images.items()}
+                    logger.experiment.log(media, step=step)
+
     def discard_csv_from(self, step: int) -> None:
         """Drops the CSV rows at ``step`` or later, and any torn last line, from every scalar file.
 

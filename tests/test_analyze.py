@@ -1,0 +1,328 @@
+"""``python -m torchrl_domino.analyze``: the PNGs of a smoke run, wandb images, the numbers behind the
+figures on data with a known answer, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from torchrl_domino.analysis import (
+    FIGURES,
+    AnalysisOptions,
+    ContextPoints,
+    SettingScore,
+    analyze_run,
+    figures,
+    head_features,
+    pca_2d,
+    probe_heads,
+    tsne_2d,
+)
+from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
+from torchrl_domino.analyze import main
+from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
+
+SMOKE = ["budget=smoke", "progress=false"]
+FAST = AnalysisOptions(episodes_per_setting=1, train_settings=3, stride=1, progress=False)
+
+
+def train(run_dir: Path, *overrides: str) -> Path:
+    command = [sys.executable, "-m", "torchrl_domino.train", *SMOKE, *overrides, f"hydra.run.dir={run_dir}"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def wandb_run(tmp_path_factory) -> Path:
+    """DOMINO (two heads) on Pendulum, logged to an offline wandb run."""
+    return train(tmp_path_factory.mktemp("analyze") / "domino", "logger=wandb_offline")
+
+
+@pytest.fixture(scope="module")
+def none_run(tmp_path_factory) -> Path:
+    """No context (``loss=none``), CSV only."""
+    return train(tmp_path_factory.mktemp("analyze") / "none", "loss=none", "logger=csv")
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory) -> Path:
+    """PPO on DOMINO's (pre-trained, frozen) encoder, CSV only."""
+    return train(tmp_path_factory.mktemp("analyze") / "ppo", "recipe=ppo_domino", "logger=csv")
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    with Image.open(path) as image:
+        return image.size
+
+
+def px(width: float, height: float) -> tuple[int, int]:
+    return round(width * figures.DPI), round(height * figures.DPI)
+
+
+# ------------------------------------------------------------------ a smoke run end to end
+
+
+def test_analyze_writes_every_png_at_its_size_and_logs_them_to_wandb(wandb_run):
+    report = analyze_run(wandb_run, options=FAST)
+    out = wandb_run / "analysis"
+    assert report.out_dir == out and not report.skipped
+    assert list(report.figures) == [
+        "contexts_pca",
+        "contexts_tsne",
+        "probe_r2",
+        "test_grid",
+        "learning_curves",
+    ]
+    heads = 2  # Pendulum: mass and length, one head each; the projections add the concatenation
+    panel_row = figures.PANEL + figures.TITLE_HEIGHT
+    cell_w, cell_h = figures.HEATMAP_CELL
+    margin_w, margin_h = figures.HEATMAP_MARGIN
+    expected = {
+        "contexts_pca": (heads + 1, px((heads + 1) * figures.PANEL + figures.LEGEND_WIDTH, panel_row)),
+        "contexts_tsne": (heads + 1, px((heads + 1) * figures.PANEL + figures.LEGEND_WIDTH, panel_row)),
+        "probe_r2": (
+            2,
+            px(2 * (margin_w + 2 * cell_w) + figures.COLORBAR_WIDTH, margin_h + (heads + 1) * cell_h),
+        ),
+        # return, 1-step and k-step MSE over the 4 x 4 test grid of (mass, length): one row of panels
+        "test_grid": (3, px(3 * figures.GRID_PANEL[0], figures.GRID_PANEL[1] + figures.TITLE_HEIGHT)),
+        "learning_curves": (3, px(3 * figures.PANEL, panel_row)),
+    }
+    for name, (panels, size) in expected.items():
+        written = report.figures[name]
+        assert written.path == out / f"{name}.png" and written.path.stat().st_size > 3_000, name
+        assert written.panels == panels, name
+        assert written.size == size == png_size(written.path), name
+    # every test setting of the grid got a cell; train and test episodes were both collected
+    assert sorted(s.setting_id for s in report.scores if s.split == "test") == list(range(121, 137))
+    assert sum(s.split == "train" for s in report.scores) == 3
+    assert report.probes is not None and report.probes.rows == ("head 0", "head 1", "all heads")
+    numbers = json.loads((out / "analysis.json").read_text())  # the numbers behind the figures
+    assert len(numbers["settings"]) == 19 and numbers["probes"]["rows"] == ["head 0", "head 1", "all heads"]
+    assert numbers["figures"]["probe_r2"]["size"] == [*expected["probe_r2"][1]]
+    # the images went into the run's own wandb run: a second offline folder with the run's id
+    run_id = (wandb_run / "wandb_run_id").read_text().strip()
+    folders = sorted(wandb_run.glob(f"wandb/offline-run-*-{run_id}"))
+    assert len(folders) == 2 and f"to run {run_id}" in report.wandb
+    images = list(folders[-1].glob("files/media/images/**/*.png"))
+    assert len(images) == 5, images
+    (records,) = folders[-1].glob("run-*.wandb")
+    assert b"analysis/contexts_pca" in records.read_bytes()
+
+
+def test_a_run_without_context_writes_what_it_can_and_says_what_it_skipped(none_run, tmp_path, capsys):
+    out = tmp_path / "figures"
+    main(
+        [
+            str(none_run),
+            "--out",
+            str(out),
+            "--episodes-per-setting",
+            "1",
+            "--train-settings",
+            "2",
+            "--no-progress",
+        ]
+    )
+    printed = capsys.readouterr().out.splitlines()
+    assert sorted(p.name for p in out.iterdir()) == ["analysis.json", "learning_curves.png", "test_grid.png"]
+    assert json.loads((out / "analysis.json").read_text())["probes"] is None
+    assert (
+        "skipped contexts_pca.png, contexts_tsne.png, probe_r2.png: none has no context encoder "
+        "(no context to project or probe)" in printed
+    )
+    assert (
+        printed[-1] == "wandb: skipped: the run has no wandb run (its logger had wandb off, e.g. logger=csv)"
+    )
+    assert any(line.startswith(f"wrote {out / 'test_grid.png'} (1020x350 px, 3 panels)") for line in printed)
+
+
+def test_no_tsne_and_no_wandb_skip_with_a_message(wandb_run, tmp_path, capsys):
+    main([str(wandb_run), "--out", str(tmp_path), "--no-tsne", "--no-wandb", "--policy", "random",
+          "--episodes-per-setting", "1", "--train-settings", "2", "--test-settings", "2", "--stride", "1",
+          "--no-progress"])  # fmt: skip
+    printed = capsys.readouterr().out.splitlines()
+    assert "skipped contexts_tsne.png: --no-tsne" in printed and printed[-1] == "wandb: skipped (--no-wandb)"
+    assert not (tmp_path / "contexts_tsne.png").exists() and (tmp_path / "contexts_pca.png").is_file()
+
+
+def test_a_ppo_run_gets_its_frozen_encoders_contexts_and_its_returns(ppo_run):
+    report = analyze_run(ppo_run, options=FAST)
+    assert list(report.figures) == list(FIGURES) and report.probes is not None
+    # no model: the grid and the curves show the return only, one panel each
+    assert report.figures["test_grid"].panels == report.figures["learning_curves"].panels == 1
+    assert report.figures["contexts_pca"].panels == 3
+    assert all(math.isnan(s.one_step_mse) for s in report.scores)
+    assert "PPO" in report.run and report.run.startswith("ppo+domino on domino_envs/Pendulum-m-l-v0")
+
+
+# ------------------------------------------------------------------ bad input: one line, before any work
+
+
+def bad(argv: list[str]) -> str:
+    with pytest.raises(SystemExit) as raised:
+        main(argv)
+    message = str(raised.value)
+    assert message.startswith("error: ") and "\n" not in message
+    return message
+
+
+def test_bad_input_gets_a_one_line_error_naming_the_value(wandb_run, tmp_path):
+    missing = tmp_path / "nowhere"
+    assert bad([str(missing)]) == f"error: run directory {missing} does not exist"
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    assert f"{a_file} is not a directory" in bad([str(a_file)])
+    assert f"{tmp_path} is not a torchrl_domino run directory: no .hydra/config.yaml" in bad([str(tmp_path)])
+    no_checkpoint = tmp_path / "no_checkpoint"
+    shutil.copytree(wandb_run / ".hydra", no_checkpoint / ".hydra")
+    assert f"{no_checkpoint} has no checkpoint at {no_checkpoint}/checkpoints/last.pt" in bad(
+        [str(no_checkpoint)]
+    )
+    (no_checkpoint / "checkpoints").mkdir()
+    (no_checkpoint / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
+    assert "cannot read checkpoint" in bad([str(no_checkpoint)])
+    out = tmp_path / "out"
+    assert bad([str(wandb_run), "--episodes-per-setting", "0", "--out", str(out)]) == (
+        "error: --episodes-per-setting=0 must be a positive int"
+    )
+    assert bad([str(wandb_run), "--train-settings", "-2", "--out", str(out)]) == (
+        "error: --train-settings=-2 must be a positive int (or all)"
+    )
+    assert (
+        bad([str(wandb_run), "--out", str(a_file)]) == f"error: --out={a_file} exists and is not a directory"
+    )
+    assert not out.exists()  # nothing was started
+
+
+# ------------------------------------------------------------------ known answers
+
+
+def grid_points(head_of_mass: int = 0, heads: int = 3, dim: int = 4, episodes: int = 3) -> ContextPoints:
+    """Contexts on Pendulum's train grid (5 x 5 of it) and 4 test settings: head ``head_of_mass`` is a
+    random linear image of the mass, the last head of the length, the others noise."""
+    generator = torch.Generator().manual_seed(0)
+    train = [(m, length) for m in (0.75, 0.85, 1.0, 1.15, 1.25) for length in (0.75, 0.85, 1.0, 1.15, 1.25)]
+    test = [(0.5, 0.5), (0.5, 1.5), (1.5, 0.5), (1.5, 1.5)]
+    rows = [(i, s, split) for split, grid in (("train", train), ("test", test)) for i, s in enumerate(grid)]
+    confounders = torch.tensor([s for _, s, _ in rows for _ in range(episodes * 10)])
+    setting_ids = torch.tensor(
+        [i + (100 if split == "test" else 0) for i, _, split in rows for _ in range(episodes * 10)]
+    )
+    is_test = torch.tensor([split == "test" for _, _, split in rows for _ in range(episodes * 10)])
+    contexts = 0.01 * torch.randn(len(confounders), heads, dim, generator=generator)
+    contexts[:, head_of_mass] += confounders[:, :1] * torch.randn(1, dim, generator=generator)
+    contexts[:, -1] += confounders[:, 1:] * torch.randn(1, dim, generator=generator)
+    episode = torch.arange(len(confounders)) // 10
+    return ContextPoints(contexts, confounders, setting_ids, episode, is_test)
+
+
+def test_probe_r2_is_one_on_the_matching_head_and_zero_on_noise():
+    probes = probe_heads(grid_points(), ("mass", "length"))
+    assert probes.rows == ("head 0", "head 1", "head 2", "all heads")
+    for scores in (probes.unseen_train, probes.test):  # [rows, (mass, length)]
+        assert scores[0, 0] > 0.99 and scores[2, 1] > 0.99  # head 0 reads the mass, head 2 the length
+        assert scores[0, 1] < 0.1 and scores[2, 0] < 0.1  # and nothing of the other
+        assert (scores[1] < 0.1).all()  # the noise head reads neither
+        assert (scores[3] > 0.99).all()  # all heads together read both
+
+
+def test_leaving_settings_out_does_not_reward_telling_settings_apart():
+    """Contexts that are one random vector per setting (no relation to the confounder): a probe scored
+    on other episodes of the same settings looks good; left-out settings show it reads nothing."""
+    settings, per_setting = 8, 20  # fewer settings than context dimensions, as 8 settings and m = 10
+    mass = torch.linspace(0.75, 1.25, settings).repeat_interleave(per_setting)[:, None]
+    groups = torch.arange(settings).repeat_interleave(per_setting)
+    first_half = (torch.arange(len(groups)) % per_setting) < per_setting // 2
+    by_episodes, by_settings = [], []
+    for seed in range(5):
+        generator = torch.Generator().manual_seed(seed)
+        noise = 0.01 * torch.randn(len(groups), 10, generator=generator)
+        contexts = torch.randn(settings, 10, generator=generator)[groups] + noise
+        train_x, train_y = contexts[first_half], mass[first_half]
+        by_episodes.append(float(ridge_r2(train_x, train_y, contexts[~first_half], mass[~first_half])[0]))
+        by_settings.append(float(leave_one_group_out_r2(contexts, mass, groups)[0]))
+    assert min(by_episodes) > 0.95 and max(by_settings) < 0.2 and sum(by_settings) / len(by_settings) < 0
+    assert torch.isnan(leave_one_group_out_r2(contexts, mass, torch.zeros_like(groups))).all()  # one group
+    assert torch.isnan(ridge_r2(contexts, torch.ones_like(mass), contexts, torch.ones_like(mass))).all()
+
+
+def test_pca_of_points_on_a_line_is_the_line():
+    rng = np.random.default_rng(0)
+    t = np.linspace(-1, 1, 50)
+    points = np.outer(t, rng.normal(size=10)) + rng.normal(size=10)
+    projection = pca_2d(points)
+    assert projection.points.shape == (50, 2) and projection.explained[0] > 0.999
+    assert abs(np.corrcoef(projection.points[:, 0], t)[0, 1]) > 0.999
+    assert np.abs(projection.points[:, 1]).max() < 1e-6
+
+
+def test_tsne_keeps_well_separated_clusters_apart():
+    rng = np.random.default_rng(0)
+    features = np.concatenate([rng.normal(0, 1, (40, 10)), rng.normal(20, 1, (40, 10))])
+    points = tsne_2d(features, seed=0).points
+    distances = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    label = np.repeat([0, 1], 40)
+    same = label[:, None] == label[None]
+    assert distances[~same].min() > distances[same].max()
+
+
+def test_projection_figures_have_one_panel_per_head_plus_all_heads():
+    points = grid_points(heads=3)
+    projections = [(label, pca_2d(x)) for label, x in head_features(points.contexts)]
+    labels = {int(i): f"setting {int(i)}" for i in points.setting_ids.unique()}
+    figure = figures.plot_projections(
+        projections, points.setting_ids.numpy(), points.is_test.numpy(), labels, "synthetic"
+    )
+    assert [ax.get_title() for ax in figures.panel_axes(figure)] == [
+        "head 0",
+        "head 1",
+        "head 2",
+        "all heads",
+    ]
+    assert figures.figure_pixels(figure) == px(4 * figures.PANEL + figures.LEGEND_WIDTH, figures.PANEL + 0.5)
+    one_head = head_features(points.contexts[:, :1])
+    assert [label for label, _ in one_head] == ["head 0"]  # one context vector: no concatenation panel
+
+
+def test_the_projected_settings_cover_the_corners_of_the_grid():
+    values = (0.75, 0.85, 1.0, 1.15, 1.25)
+    grid = torch.tensor([(m, d) for m in values for d in values])  # mass-major, as ConfounderSpace
+    assert spread_settings(grid, 5) == [0, 4, 12, 20, 24]  # the centre and the four corners
+    assert spread_settings(grid, 30) == list(range(25))
+    assert spread_settings(grid, 0) == []
+    points = grid_points()  # 25 train settings, 4 test settings
+    shown = projection_subset(points, 6)
+    assert points.setting_ids[shown & ~points.is_test].unique().tolist() == [0, 4, 12]  # centre, 2 corners
+    assert points.is_test[shown].sum() == points.is_test.sum() * 3 / 4  # 3 of the 4 test settings
+
+
+def test_the_grid_gets_a_row_of_panels_per_value_of_a_third_confounder():
+    scores = [
+        SettingScore(
+            "test",
+            i,
+            {"mass": m, "damping": d, "crippled_joint": j},
+            1,
+            -float(i),
+            0.1 * (i + 1),
+            float("nan"),
+        )
+        for i, (m, d, j) in enumerate((m, d, j) for m in (0.4, 1.6) for d in (0.5, 1.5) for j in (4, 5))
+    ]
+    figure = figures.plot_setting_grid(scores, ("mass", "damping", "crippled_joint"), 5, "synthetic")
+    names = [ax.get_label() for ax in figures.panel_axes(figure)]
+    # the k-step MSE is NaN everywhere (left out); return and 1-step MSE for joint 4 and joint 5
+    assert sorted(names) == sorted(
+        f"panel:{metric}:crippled_joint {j}" for metric in ("episode_return", "one_step_mse") for j in (4, 5)
+    )

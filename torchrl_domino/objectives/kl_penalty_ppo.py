@@ -7,10 +7,8 @@ when the KL is under β_low·KL_target (the rule of Schulman et al. 2017, Sec. 4
 Why not TorchRL's :class:`~torchrl.objectives.KLPENPPOLoss` as it is: it adapts its ``beta`` (our λ)
 inside every ``forward``, on one minibatch's KL. With 8 epochs × 4 minibatches that is 32 adaptations
 per iteration, and a run of small KLs halves ``beta`` until float32 underflows to exactly ``0.0``, from
-which doubling never recovers. Measured on 2026-12-13 at the paper budget: ``beta`` was 0.0 after 330k
-frames on Pendulum-m-l and 227k on CartPole-f-l, the penalty was gone, the unclipped ratio objective
-diverged (a KL of 9–20 per update, entropy falling to −6) and CartPole's return collapsed from 155 to 5.
-This subclass keeps TorchRL's surrogate, KL estimate, entropy and critic terms and only moves the
+which doubling never recovers; the penalty is then gone and the unclipped ratio objective diverges
+(docs/results.md, "What went wrong first", has the measured runs). This subclass keeps TorchRL's surrogate, KL estimate, entropy and critic terms and only moves the
 adaptation to where Algorithm 2 puts it.
 """
 

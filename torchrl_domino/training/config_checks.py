@@ -72,8 +72,9 @@ class ConfigError(ValueError):
 
 
 def group_options(group: str) -> list[str]:
-    """The options of a config group: the YAML files in ``recipes/<group>/``."""
-    return sorted(path.stem for path in (RECIPES_DIR / group).glob("*.yaml"))
+    """The options of a config group: the YAML files in ``recipes/<group>/``, but for the ``_base``
+    files that options share (``defaults: [_base]``)."""
+    return sorted(path.stem for path in (RECIPES_DIR / group).glob("*.yaml") if not path.stem.startswith("_"))
 
 
 def compose_config(overrides: Sequence[str] = ()) -> DictConfig:

@@ -1,10 +1,6 @@
 # T-MCL: one entangled context at the heads, multiple-choice heads, no InfoNCE.
-# Builds encoder, trajectory encoder, dynamics and loss (torchrl_domino.objectives.build_context_model).
-_target_: torchrl_domino.objectives.build_context_model
-_partial_: true
+defaults:
+  - _base
+  - _self_
+
 preset: tmcl
-trajectory_temperature: 0.004   # tau of I(c_i; T) (App. D.3)
-context_temperature: 0.1        # tau of I(c_i; c_j) (App. D.3)
-cross_estimator: floor          # paper (Eq. 8 as written), floor (each estimate clamped at 0), club, none
-infonce_weight: 1.0             # weight of L_NCE in the encoder step (ContextModelUpdater logs both gradients)
-prediction_weight: 1.0          # weight of L_pred

@@ -1,0 +1,5 @@
+# What every env option shares; each env/<name>.yaml adds its env_id (docs/recipes.md, `env`).
+_target_: torchrl_domino.training.DominoEnvFactory
+episode_len: 200       # the model-based recipe collects 200-step trajectories (App. D.1)
+history_len: ${encoder.history_len}
+num_workers: 2         # ParallelEnv workers that collect in the PPO recipe (one per core)

@@ -118,3 +118,17 @@ def test_sharing_repeated_slots_changes_neither_the_loss_nor_its_gradients():
     torch.testing.assert_close(shared, plain, rtol=1e-5, atol=1e-5)
     for a, b in zip(shared_grads, plain_grads, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_the_update_step_takes_the_loss_weights_from_the_loss():
+    """``DominoLoss`` is the weights' one home: the step's losses are its weighted entries."""
+    model, sampler = build("HalfCheetah-m-d-v0", "mlp", seed=0)
+    model.loss.infonce_weight, model.loss.prediction_weight = 0.25, 2.0
+    batch = sampler.sample()
+    with torch.no_grad():
+        expected = model.loss(batch)
+    out = ContextModelUpdater(model, lr=0.0).step(batch)  # lr 0: the second loss sees the same weights
+    assert out["loss_infonce"] == pytest.approx(float(expected["loss_infonce"]), rel=1e-6)
+    assert out["loss_prediction"] == pytest.approx(float(expected["loss_prediction"]), rel=1e-6)
+    unweighted = model.loss.infonce_loss(batch)["loss_infonce"]
+    assert float(expected["loss_infonce"]) == pytest.approx(0.25 * float(unweighted), rel=1e-6)

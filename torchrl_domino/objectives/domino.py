@@ -54,11 +54,24 @@ class DominoLoss(LossModule):
             accepted = {f.name for f in fields(term.default_keys)}
             term.set_keys(**{k: v for k, v in kwargs.items() if k in accepted})
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+    def prediction_terms(self, tensordict: TensorDictBase) -> TensorDict:
+        """:class:`PredictionLoss`'s outputs, with ``loss_prediction`` multiplied by its weight."""
         out = self.prediction_loss(tensordict)
         out["loss_prediction"] = self.prediction_weight * out["loss_prediction"]
-        if self.infonce_loss is not None:
-            nce = self.infonce_loss(tensordict)
-            nce["loss_infonce"] = self.infonce_weight * nce["loss_infonce"]
-            out.update(nce)
+        return out
+
+    def infonce_terms(self, tensordict: TensorDictBase) -> TensorDict | None:
+        """:class:`DecomposedInfoNCELoss`'s outputs, with ``loss_infonce`` multiplied by its weight;
+        ``None`` for a preset without InfoNCE. Algorithm 1's update steps on each term alone."""
+        if self.infonce_loss is None:
+            return None
+        out = self.infonce_loss(tensordict)
+        out["loss_infonce"] = self.infonce_weight * out["loss_infonce"]
+        return out
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        out = self.prediction_terms(tensordict)
+        infonce = self.infonce_terms(tensordict)
+        if infonce is not None:
+            out.update(infonce)
         return out

@@ -69,8 +69,8 @@ class ContextModelUpdater:
         out: dict[str, float] = {}
         if loss.infonce_loss is not None:
             with self._autocast(batch):
-                terms = loss.infonce_loss(batch)
-            infonce = loss.infonce_weight * terms["loss_infonce"]
+                terms = loss.infonce_terms(batch)  # weighted by DominoLoss, the weights' one home
+            infonce = terms["loss_infonce"]
             _check_finite("loss_infonce", infonce, where)
             total = infonce
             if "loss_cross_critic" in terms:
@@ -86,7 +86,7 @@ class ContextModelUpdater:
             out["infonce_trajectory_sum"] = float(terms["infonce_trajectory"].sum())
             out["infonce_cross_sum"] = float(terms["infonce_cross_sum"])
         with self._autocast(batch):
-            prediction = loss.prediction_weight * loss.prediction_loss(batch)["loss_prediction"]
+            prediction = loss.prediction_terms(batch)["loss_prediction"]
         _check_finite("loss_prediction", prediction, where)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad()

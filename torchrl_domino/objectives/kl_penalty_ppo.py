@@ -8,8 +8,9 @@ Why not TorchRL's :class:`~torchrl.objectives.KLPENPPOLoss` as it is: it adapts 
 inside every ``forward``, on one minibatch's KL. With 8 epochs × 4 minibatches that is 32 adaptations
 per iteration, and a run of small KLs halves ``beta`` until float32 underflows to exactly ``0.0``, from
 which doubling never recovers; the penalty is then gone and the unclipped ratio objective diverges
-(docs/results.md, "What went wrong first", has the measured runs). This subclass keeps TorchRL's surrogate, KL estimate, entropy and critic terms and only moves the
-adaptation to where Algorithm 2 puts it.
+(docs/results.md, "What went wrong first", has the measured runs). This subclass keeps TorchRL's
+surrogate, KL estimate, entropy and critic terms and only moves the adaptation to where Algorithm 2
+puts it.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives import LossModule
+
 # Private, but TorchRL 0.15 has no public reduction helper, and its own losses call this one: our
 # reduction= ("mean", "sum", "none") then means exactly what theirs does.
 from torchrl.objectives.utils import _reduce

@@ -1,11 +1,205 @@
-"""Every test runs in its own temporary directory, so nothing a test starts (a training run's default
-``runs/<date>/...`` directory, wandb's files) can land in the checkout."""
+"""Fixtures shared by the test files.
+
+Every test runs in its own temporary directory, so nothing a test starts (a training run's default
+``runs/<date>/...`` directory, wandb's files) can land in the checkout.
+
+No test file imports from another one. What several files need lives here, as fixtures: a helper
+function is handed out by a session-scoped fixture that returns it (``run_train``, ``train_command``,
+``kill_after_first_checkpoint``, ``assert_same_state``, ``make_batch``, ...), since pytest's rootdir
+conftest is loaded by pytest and is not meant to be imported as a module. Constants that a test
+file needs at collection time (in a ``parametrize``) stay in that file.
+"""
 
 from __future__ import annotations
 
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
 import pytest
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from torchrl_domino.training import checkpoint_path
+
+SMOKE = ("budget=smoke", "logger=csv", "progress=false")
 
 
 @pytest.fixture(autouse=True)
 def _run_in_a_temporary_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+
+
+# ------------------------------------------------------------------ training runs in a subprocess
+
+
+def _train_command(*overrides: str) -> list[str]:
+    return [sys.executable, "-m", "torchrl_domino.train", *overrides]
+
+
+def _run_train(*overrides: str, timeout: int = 900) -> subprocess.CompletedProcess:
+    done = subprocess.run(_train_command(*overrides), capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def _kill_after_first_checkpoint(command: list[str], run_dir: Path, *, process_group: bool = False) -> dict:
+    """Starts ``command`` and SIGKILLs it as soon as ``run_dir``'s first checkpoint exists (with
+    ``process_group``, the whole group: a sweep's launcher and its workers); returns the saved counters."""
+    process = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=process_group
+    )
+    deadline = time.monotonic() + 600
+    while not checkpoint_path(run_dir).is_file():
+        assert process.poll() is None, process.stderr.read().decode()[-2000:]
+        assert time.monotonic() < deadline, "no checkpoint after 600 s"
+        time.sleep(0.01)
+    if process_group:
+        os.killpg(process.pid, signal.SIGKILL)
+    else:
+        process.send_signal(signal.SIGKILL)
+    process.wait()
+    return torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]
+
+
+@pytest.fixture(scope="session")
+def smoke() -> tuple[str, ...]:
+    """The overrides of a smoke run: ``budget=smoke``, CSV logging, no progress bar."""
+    return SMOKE
+
+
+@pytest.fixture(scope="session")
+def train_command() -> Callable[..., list[str]]:
+    """``train_command(*overrides)``: the ``python -m torchrl_domino.train`` command line."""
+    return _train_command
+
+
+@pytest.fixture(scope="session")
+def run_train() -> Callable[..., subprocess.CompletedProcess]:
+    """``run_train(*overrides, timeout=900)``: runs the entry point, asserts it exited 0."""
+    return _run_train
+
+
+@pytest.fixture(scope="session")
+def kill_after_first_checkpoint() -> Callable[..., dict]:
+    """``kill_after_first_checkpoint(command, run_dir, process_group=False)`` → the saved counters."""
+    return _kill_after_first_checkpoint
+
+
+@pytest.fixture(scope="session")
+def csv_steps() -> Callable[[Path, str], list[int]]:
+    """``csv_steps(run_dir, key)``: the steps logged for ``key`` in the run's CSV logger."""
+
+    def steps(run_dir: Path, key: str) -> list[int]:
+        lines = (run_dir / "csv" / "scalars" / f"{key}.csv").read_text().splitlines()
+        return [int(line.split(",")[0]) for line in lines]
+
+    return steps
+
+
+# ------------------------------------------------------------------ comparing a run's state
+
+
+def _assert_same_state(resumed: Any, reference: Any, where: str = "state") -> None:
+    """Asserts two nested states (dicts, lists, tensors, tensordicts, arrays, numbers) are exactly equal:
+    ``torch.equal`` for tensors, ``==`` for numbers (NaN equal to NaN); names the first difference."""
+    if isinstance(reference, TensorDictBase):
+        assert isinstance(resumed, TensorDictBase), f"{where}: {type(resumed).__name__}, not a TensorDict"
+        assert resumed.batch_size == reference.batch_size, f"{where}: batch size"
+        keys = sorted(reference.keys(True, True), key=str)
+        assert sorted(resumed.keys(True, True), key=str) == keys, f"{where}: keys"
+        for key in keys:
+            _assert_same_state(resumed.get(key), reference.get(key), f"{where}[{key!r}]")
+    elif isinstance(reference, torch.Tensor):
+        assert isinstance(resumed, torch.Tensor), f"{where}: {type(resumed).__name__}, not a tensor"
+        assert resumed.dtype == reference.dtype and resumed.shape == reference.shape, where
+        same = torch.equal(resumed, reference)
+        if not same and reference.is_floating_point():  # NaN == NaN, bit for bit otherwise
+            same = bool(((resumed == reference) | (resumed.isnan() & reference.isnan())).all())
+        assert same, f"{where} differs"
+    elif isinstance(reference, np.ndarray):
+        assert isinstance(resumed, np.ndarray) and np.array_equal(resumed, reference, equal_nan=True), where
+    elif isinstance(reference, dict):
+        assert isinstance(resumed, dict), f"{where}: {type(resumed).__name__}, not a dict"
+        assert sorted(resumed, key=str) == sorted(reference, key=str), f"{where}: keys"
+        for key in reference:
+            _assert_same_state(resumed[key], reference[key], f"{where}[{key!r}]")
+    elif isinstance(reference, list | tuple):
+        assert isinstance(resumed, list | tuple) and len(resumed) == len(reference), f"{where}: length"
+        for i, (a, b) in enumerate(zip(resumed, reference, strict=True)):
+            _assert_same_state(a, b, f"{where}[{i}]")
+    elif isinstance(reference, float) and math.isnan(reference):
+        assert isinstance(resumed, float) and math.isnan(resumed), f"{where}: {resumed} != nan"
+    else:
+        assert resumed == reference, f"{where}: {resumed!r} != {reference!r}"
+
+
+@pytest.fixture(scope="session")
+def assert_same_state() -> Callable[..., None]:
+    """``assert_same_state(resumed, reference, where="state")``: exact equality of nested states."""
+    return _assert_same_state
+
+
+def _untimed_history(summary: dict) -> list[dict]:
+    """A run summary's (``results.json``'s) evaluations without their wall-clock times (the
+    ``time/...`` scalars), the only numbers in them that a resume may change."""
+    return [
+        {**entry, "scalars": {k: v for k, v in entry["scalars"].items() if not k.startswith("time/")}}
+        for entry in summary["history"]
+    ]
+
+
+@pytest.fixture(scope="session")
+def untimed_history() -> Callable[[dict], list[dict]]:
+    """``untimed_history(summary)``: a ``results.json``'s history less its ``time/...`` scalars."""
+    return _untimed_history
+
+
+# ------------------------------------------------------------------ hand-made loss batches
+
+
+BATCH_OBS, BATCH_ACT, BATCH_H, BATCH_F, BATCH_NEG = 3, 1, 10, 5, 7  # Pendulum's sizes, a short history
+
+
+def _history_td(*batch: int, generator: torch.Generator) -> TensorDict:
+    dim = 2 * BATCH_OBS + BATCH_ACT
+    return TensorDict(
+        {
+            "history": torch.randn(*batch, BATCH_H, dim, generator=generator),
+            "history_mask": torch.ones(*batch, BATCH_H, dtype=torch.bool),
+        },
+        batch_size=list(batch),
+    )
+
+
+def _make_batch(batch: int = 8, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    window = TensorDict(
+        {
+            "observation": torch.randn(batch, BATCH_F, BATCH_OBS, generator=g),
+            "action": torch.randn(batch, BATCH_F, BATCH_ACT, generator=g),
+            "next_observation": torch.randn(batch, BATCH_F, BATCH_OBS, generator=g),
+        },
+        batch_size=[batch, BATCH_F],
+    )
+    td = _history_td(batch, generator=g)
+    td["window"] = window
+    td["positive"] = _history_td(batch, generator=g)
+    td["negatives"] = _history_td(batch, BATCH_NEG, generator=g)
+    td["same_episode"] = _history_td(batch, generator=g)
+    td["other_episodes"] = _history_td(batch, BATCH_NEG, generator=g)
+    return td
+
+
+@pytest.fixture(scope="session")
+def make_batch() -> Callable[..., TensorDict]:
+    """``make_batch(batch=8, seed=0)``: a random batch as the context batch sampler yields it, for obs
+    size 3, action size 1, histories of 10 steps, windows of 5 and 7 negatives."""
+    return _make_batch

@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,33 +29,32 @@ from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
 from torchrl_domino.analyze import main
 from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
 
-SMOKE = ["budget=smoke", "progress=false"]
+SMOKE = ("budget=smoke", "progress=false")  # and a logger of each fixture's own
 FAST = AnalysisOptions(episodes_per_setting=1, train_settings=3, stride=1, progress=False)
 
 
-def train(run_dir: Path, *overrides: str) -> Path:
-    command = [sys.executable, "-m", "torchrl_domino.train", *SMOKE, *overrides, f"hydra.run.dir={run_dir}"]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+@pytest.fixture(scope="module")
+def wandb_run(tmp_path_factory, run_train) -> Path:
+    """DOMINO (two heads) on Pendulum, logged to an offline wandb run."""
+    run_dir = tmp_path_factory.mktemp("analyze") / "domino"
+    run_train(*SMOKE, "logger=wandb_offline", f"hydra.run.dir={run_dir}", timeout=600)
     return run_dir
 
 
 @pytest.fixture(scope="module")
-def wandb_run(tmp_path_factory) -> Path:
-    """DOMINO (two heads) on Pendulum, logged to an offline wandb run."""
-    return train(tmp_path_factory.mktemp("analyze") / "domino", "logger=wandb_offline")
-
-
-@pytest.fixture(scope="module")
-def none_run(tmp_path_factory) -> Path:
+def none_run(tmp_path_factory, run_train) -> Path:
     """No context (``loss=none``), CSV only."""
-    return train(tmp_path_factory.mktemp("analyze") / "none", "loss=none", "logger=csv")
+    run_dir = tmp_path_factory.mktemp("analyze") / "none"
+    run_train(*SMOKE, "loss=none", "logger=csv", f"hydra.run.dir={run_dir}", timeout=600)
+    return run_dir
 
 
 @pytest.fixture(scope="module")
-def ppo_run(tmp_path_factory) -> Path:
+def ppo_run(tmp_path_factory, run_train) -> Path:
     """PPO on DOMINO's (pre-trained, frozen) encoder, CSV only."""
-    return train(tmp_path_factory.mktemp("analyze") / "ppo", "recipe=ppo_domino", "logger=csv")
+    run_dir = tmp_path_factory.mktemp("analyze") / "ppo"
+    run_train(*SMOKE, "recipe=ppo_domino", "logger=csv", f"hydra.run.dir={run_dir}", timeout=600)
+    return run_dir
 
 
 def png_size(path: Path) -> tuple[int, int]:
@@ -191,7 +188,8 @@ def test_bad_input_gets_a_one_line_error_naming_the_value(wandb_run, tmp_path):
     )
     (no_checkpoint / "checkpoints").mkdir()
     (no_checkpoint / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
-    assert "cannot read checkpoint" in bad([str(no_checkpoint)])
+    corrupt = bad([str(no_checkpoint)])  # one line that names the file (training/checkpoint.py's wording)
+    assert str(no_checkpoint / "checkpoints" / "last.pt") in corrupt and "unreadable" in corrupt
     out = tmp_path / "out"
     assert bad([str(wandb_run), "--episodes-per-setting", "0", "--out", str(out)]) == (
         "error: --episodes-per-setting=0 must be a positive int"

@@ -19,3 +19,19 @@ def test_positive_ints_pass():
 def test_the_planner_names_its_bad_argument():
     with pytest.raises(ValueError, match=r"^population=0 must be a positive int$"):
         CEMPlanner(dynamics=None, reward_fn=None, action_low=[-1.0], action_high=[1.0], population=0)
+
+
+def test_none_may_be_allowed_and_the_message_says_what_it_means():
+    check_positive_ints(or_none="or null (all settings)", max_settings=None)
+    with pytest.raises(ValueError, match=r"^max_settings=0 must be a positive int or null \(all settings\)$"):
+        check_positive_ints(or_none="or null (all settings)", max_settings=0)
+    with pytest.raises(ValueError, match=r"^max_settings=None must be a positive int$"):
+        check_positive_ints(max_settings=None)
+
+
+def test_a_caller_may_raise_its_own_value_error():
+    class OptionError(ValueError):
+        pass
+
+    with pytest.raises(OptionError, match=r"^--stride=0 must be a positive int$"):
+        check_positive_ints("--", error=OptionError, stride=0)

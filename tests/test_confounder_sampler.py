@@ -42,20 +42,20 @@ def test_specs_and_keys_on_every_step(env_id):
     check_env_specs(env)
     env.set_seed(0)
     rollout = env.rollout(6, break_when_any_done=False)
-    space = env.base_env._env.unwrapped.confounder_space
+    space = env.transform.confounder_space
     assert rollout["confounders"].shape == (6, len(space))
     assert rollout["confounders"].dtype == torch.float32
     assert rollout["setting_id"].dtype == torch.int64
     assert torch.equal(rollout["next", "setting_id"], rollout["setting_id"])
-    applied = env.base_env._env.unwrapped.confounders
+    applied = env.transform.gym_env.confounders
     assert rollout["confounders"][0].tolist() == pytest.approx(space.as_vector(applied))
     assert int(rollout["setting_id"][0]) == space.setting_id(applied)
 
 
 def test_random_train_settings_by_default():
     env = make_env(seed=3)
-    unwrapped = env.base_env._env.unwrapped
-    train = unwrapped.confounder_space.train
+    unwrapped = env.transform.gym_env
+    train = env.transform.confounder_space.train
     ids = set()
     for _ in range(30):
         td = env.reset()
@@ -76,7 +76,7 @@ def test_fixed_setting_and_cycle():
     seen = []
     for _ in range(6):
         env.reset()
-        seen.append(env.base_env._env.unwrapped.confounders)
+        seen.append(env.transform.gym_env.confounders)
     assert [s["mass"] for s in seen] == [0.5, 3.0, 0.75] * 2
     assert seen[1]["length"] == 1.0  # a partial setting is completed from the nominal one
 
@@ -181,7 +181,7 @@ def test_draw_schedule_takes_settings_without_replacement():
     assert paired[0::2] == paired[1::2] and len(set(paired)) == 3  # two episodes per setting, in a row
     again = draw_schedule(space, "train", 6, 2, generator=np.random.default_rng(5))
     assert again == draw_schedule(space, "train", 6, 2, generator=np.random.default_rng(5))
-    with pytest.raises(ValueError, match="episodes_per_setting=0 must be >= 1"):
+    with pytest.raises(ValueError, match=r"^episodes_per_setting=0 must be a positive int$"):
         draw_schedule(space, "train", 4, 0)
 
 
@@ -208,6 +208,7 @@ def test_a_schedule_gives_each_parallel_worker_its_own_settings():
 def test_public_accessors_reach_the_env_functions():
     env = make_env()
     sampler = env.transform
-    gym_env = env.base_env._env.unwrapped
+    gym_env = env.base_env.unwrapped  # GymEnv forwards attributes to the gymnasium env
+    assert sampler.gym_env is gym_env
     assert sampler.reward_fn == gym_env.reward_fn and sampler.done_fn == gym_env.done_fn
     assert sampler.confounder_space is gym_env.confounder_space

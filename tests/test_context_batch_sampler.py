@@ -9,6 +9,7 @@ import re
 import pytest
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import unravel_key
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, GymEnv, TransformedEnv
@@ -38,7 +39,7 @@ def make_traj(
     obs_key = key_names.get("observation_key", keys.OBSERVATION)
     time = torch.arange(first_time, first_time + length, dtype=torch.float64)
     obs = torch.stack([torch.full_like(time, traj_id), time], -1)
-    next_key = ("next", obs_key) if isinstance(obs_key, str) else ("next", *obs_key)
+    next_key = unravel_key(("next", obs_key))
     return TensorDict(
         {
             obs_key: obs,
@@ -363,7 +364,7 @@ def test_real_rollout_positives_come_from_another_episode_of_the_same_setting(ro
     ],
 )
 def test_bad_constructor_values_raise(name, bad):
-    with pytest.raises(ValueError, match=f"{name} must be a positive int, got {re.escape(repr(bad))}"):
+    with pytest.raises(ValueError, match=f"^{name}={re.escape(repr(bad))} must be a positive int$"):
         ContextBatchSampler(make_buffer(), **{name: bad})
 
 

@@ -6,7 +6,6 @@ import math
 
 import pytest
 import torch
-from tensordict import TensorDict
 
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, TrajectoryEncoder
 from torchrl_domino.objectives import (
@@ -18,37 +17,7 @@ from torchrl_domino.objectives import (
 )
 from torchrl_domino.objectives.functional import info_nce
 
-OBS, ACT, H, F, NEG = 3, 1, 10, 5, 7
-D = 2 * OBS + ACT
-
-
-def history_td(*batch: int, generator: torch.Generator) -> TensorDict:
-    return TensorDict(
-        {
-            "history": torch.randn(*batch, H, D, generator=generator),
-            "history_mask": torch.ones(*batch, H, dtype=torch.bool),
-        },
-        batch_size=list(batch),
-    )
-
-
-def make_batch(batch: int = 8, seed: int = 0) -> TensorDict:
-    g = torch.Generator().manual_seed(seed)
-    window = TensorDict(
-        {
-            "observation": torch.randn(batch, F, OBS, generator=g),
-            "action": torch.randn(batch, F, ACT, generator=g),
-            "next_observation": torch.randn(batch, F, OBS, generator=g),
-        },
-        batch_size=[batch, F],
-    )
-    td = history_td(batch, generator=g)
-    td["window"] = window
-    td["positive"] = history_td(batch, generator=g)
-    td["negatives"] = history_td(batch, NEG, generator=g)
-    td["same_episode"] = history_td(batch, generator=g)
-    td["other_episodes"] = history_td(batch, NEG, generator=g)
-    return td
+OBS, ACT, H, NEG = 3, 1, 10, 7  # the sizes of conftest's make_batch: obs, action, history, negatives
 
 
 # ------------------------------------------------------------------ functional core
@@ -105,7 +74,7 @@ def make_infonce(num_contexts: int, cross_estimator: str = "paper", **kwargs) ->
     )
 
 
-def test_decomposed_infonce_is_eq6():
+def test_decomposed_infonce_is_eq6(make_batch):
     loss = make_infonce(num_contexts=3)
     batch = make_batch()
     out = loss(batch)
@@ -131,7 +100,7 @@ def test_decomposed_infonce_is_eq6():
 
 
 @pytest.mark.parametrize("reduction", ["mean", "sum", "none"])
-def test_the_floor_estimator_clamps_each_batch_mean_cross_estimate_at_zero(reduction):
+def test_the_floor_estimator_clamps_each_batch_mean_cross_estimate_at_zero(reduction, make_batch):
     paper, floor = make_infonce(3, "paper"), make_infonce(3, "floor", reduction=reduction)
     batch = make_batch(batch=64)
     context = paper.context_encoder.module(batch["history"], batch["history_mask"])
@@ -159,7 +128,7 @@ def test_floored_keeps_the_pairs_with_a_positive_batch_mean():
     assert floored(cross).mean(0).sum() == cross.mean(0).clamp_min(0).sum()
 
 
-def test_the_none_estimator_drops_the_cross_terms():
+def test_the_none_estimator_drops_the_cross_terms(make_batch):
     loss = make_infonce(3, "none")
     batch = make_batch()
     context = loss.context_encoder.module(batch["history"], batch["history_mask"])
@@ -197,7 +166,7 @@ def test_club_reads_dependence_as_positive_and_independence_as_about_zero():
     assert estimates[True] > 1.0 and abs(estimates[False]) < 0.1 * estimates[True]
 
 
-def test_club_gradients_reach_the_encoder_from_the_estimate_and_the_critic_from_its_nll():
+def test_club_gradients_reach_the_encoder_from_the_estimate_and_the_critic_from_its_nll(make_batch):
     loss = make_infonce(2, "club")
     batch = make_batch(batch=32)
     out = loss(batch)
@@ -212,7 +181,7 @@ def test_club_gradients_reach_the_encoder_from_the_estimate_and_the_critic_from_
     assert out["infonce_cross"].shape == (2, 2) and out["infonce_cross"][0, 0] == 0
 
 
-def test_one_context_reduces_to_mino():
+def test_one_context_reduces_to_mino(make_batch):
     loss = make_infonce(num_contexts=1)
     batch = make_batch()
     del batch["same_episode"], batch["other_episodes"]  # MINO needs no c_j pairs
@@ -233,7 +202,7 @@ def grads_of(module) -> list[bool]:
     return [p.grad is not None and bool(p.grad.abs().sum() > 0) for p in module.parameters()]
 
 
-def test_gradients_reach_only_the_parameters_they_should():
+def test_gradients_reach_only_the_parameters_they_should(make_batch):
     model = build_context_model("domino", OBS, ACT, num_confounders=2)
     batch = make_batch()
     out = model.loss(batch)
@@ -267,7 +236,7 @@ def constant_head_dynamics(values: list[float]) -> ContextualDynamics:
 
 
 @pytest.mark.parametrize("best", [0, 1, 2])
-def test_multiple_choice_trains_only_the_lowest_error_head(best):
+def test_multiple_choice_trains_only_the_lowest_error_head(best, make_batch):
     values = [-1.0, 0.0, 1.0]
     dynamics = constant_head_dynamics(values)
     encoder = ContextEncoder(OBS, ACT, H, num_contexts=1)
@@ -292,7 +261,7 @@ def test_multiple_choice_trains_only_the_lowest_error_head(best):
     assert (dynamics.module.core.heads.bias.grad.view(3, 2, OBS).abs().sum((-2, -1)) > 0).all()
 
 
-def test_prediction_loss_uses_the_history_context():
+def test_prediction_loss_uses_the_history_context(make_batch):
     model = build_context_model("cadm", OBS, ACT, num_confounders=2)
     batch = make_batch()
     base = model.loss.prediction_loss(batch)["loss_prediction"]
@@ -302,7 +271,7 @@ def test_prediction_loss_uses_the_history_context():
         PredictionLoss(ContextualDynamics(OBS, ACT, context_size=10))
 
 
-def test_set_keys_renames_and_forwards():
+def test_set_keys_renames_and_forwards(make_batch):
     model = build_context_model("mino", OBS, ACT, num_confounders=2)
     batch = make_batch()
     batch.rename_key_("history", "past")
@@ -317,7 +286,7 @@ def test_set_keys_renames_and_forwards():
 # ------------------------------------------------------------------ presets
 
 
-def test_presets_are_configurations_of_the_same_classes():
+def test_presets_are_configurations_of_the_same_classes(make_batch):
     table = {
         name: (p.num_contexts, p.context_mode, p.num_heads, p.multiple_choice, p.use_infonce)
         for name, p in PRESETS.items()

@@ -14,6 +14,7 @@ import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino.modules import ContextualDynamics
 from torchrl_domino.planners import CEMPlanner
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+from torchrl_domino.transitions import transitions
 
 DIM, H = 2, 4
 GOAL = torch.tensor([1.0, -0.5])
@@ -72,7 +73,7 @@ def run_episode(policy, steps: int = 40) -> tuple[torch.Tensor, float]:
         assert ((action >= -1) & (action <= 1)).all()
         nxt = obs + DT * action
         total += float(distance_reward(obs, action, nxt))
-        transition = torch.cat([obs, action, nxt - obs], -1)[:, None]
+        transition = transitions(obs, action, nxt)[:, None]
         history = torch.cat([history[:, 1:], transition], 1)
         mask = torch.cat([mask[:, 1:], torch.ones(1, 1, dtype=torch.bool)], 1)
         obs = nxt
@@ -175,7 +176,7 @@ def test_runs_as_a_collector_policy_on_a_domino_env():
     dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=3)
     planner = CEMPlanner(
         dynamics,
-        env.base_env._env.unwrapped.reward_fn,
+        env.transform[0].reward_fn,  # ConfounderSampler's public accessor
         env.action_spec.space.low,
         env.action_spec.space.high,
         horizon=5,

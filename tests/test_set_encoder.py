@@ -59,9 +59,7 @@ def test_the_pooling_span_is_the_history_length():
     assert torch.allclose(long.module(padded, padded_mask), short.module(history, mask), atol=1e-5)
 
 
-def test_gradients_reach_the_parts_they_reached_with_the_flat_encoder():
-    from test_objectives import make_batch
-
+def test_gradients_reach_the_parts_they_reached_with_the_flat_encoder(make_batch):
     model = build_context_model(
         "domino",
         OBS,

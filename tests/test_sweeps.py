@@ -6,18 +6,14 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-import torch
 
 from torchrl_domino.report import find_runs, report
-from torchrl_domino.training import checkpoint_path
 from torchrl_domino.training.config_checks import ConfigError, check_sweep
 
 SWEEP = ["-m", "budget=smoke", "logger=csv", "progress=false", "seed=0,1"]
@@ -94,21 +90,14 @@ def test_a_ray_sweep_runs_on_a_running_ray_cluster(tmp_path, ray_head):
     check_runs_and_rerun(tmp_path / "sweep", *overrides)
 
 
-def test_a_killed_run_of_a_sweep_resumes_from_its_checkpoint_when_the_sweep_reruns(tmp_path):
+def test_a_killed_run_of_a_sweep_resumes_from_its_checkpoint_when_the_sweep_reruns(
+    tmp_path, kill_after_first_checkpoint
+):
     command = [sys.executable, "-m", "torchrl_domino.train", "-m", "budget=smoke", "logger=csv",
                "progress=false", "seed=0", f"hydra.sweep.dir={tmp_path}"]  # fmt: skip
     run_dir = tmp_path / "budget=smoke,seed=0"
-    process = subprocess.Popen(
-        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
-    )
-    deadline = time.monotonic() + 600
-    while not checkpoint_path(run_dir).is_file():
-        assert process.poll() is None, process.stderr.read().decode()[-2000:]
-        assert time.monotonic() < deadline, "no checkpoint after 600 s"
-        time.sleep(0.01)
-    os.killpg(process.pid, signal.SIGKILL)  # the launcher and its workers
-    process.wait()
-    killed_at = torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]["iteration"]
+    # the launcher and its workers, killed together
+    killed_at = kill_after_first_checkpoint(command, run_dir, process_group=True)["iteration"]
     assert not (run_dir / "results.json").exists()
     done = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]

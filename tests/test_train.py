@@ -5,10 +5,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -20,48 +18,14 @@ from torchrl_domino.training import NonFiniteLossError, RunLogger, checkpoint_pa
 from torchrl_domino.training.config_checks import compose_config, group_options
 from torchrl_domino.training.logged_history import log_pending
 
-SMOKE = ["budget=smoke", "logger=csv", "progress=false"]
-
-
-def train_command(*overrides: str) -> list[str]:
-    return [sys.executable, "-m", "torchrl_domino.train", *overrides]
-
-
-def run_train(*overrides: str, timeout: int = 900) -> subprocess.CompletedProcess:
-    done = subprocess.run(train_command(*overrides), capture_output=True, text=True, timeout=timeout)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return done
-
-
-def csv_steps(run_dir: Path, key: str) -> list[int]:
-    lines = (run_dir / "csv" / "scalars" / f"{key}.csv").read_text().splitlines()
-    return [int(line.split(",")[0]) for line in lines]
-
-
-def kill_after_first_checkpoint(overrides: list[str], run_dir: Path) -> dict:
-    """Starts a run, SIGKILLs it as soon as its first checkpoint exists; returns the saved counters."""
-    process = subprocess.Popen(
-        train_command(*overrides, f"hydra.run.dir={run_dir}"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 600
-    while not checkpoint_path(run_dir).is_file():
-        assert process.poll() is None, process.stderr.read().decode()[-2000:]
-        assert time.monotonic() < deadline, "no checkpoint after 600 s"
-        time.sleep(0.01)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    return torch.load(checkpoint_path(run_dir), weights_only=False)["counters"]
-
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+def smoke_run(tmp_path_factory, run_train, smoke) -> tuple[Path, subprocess.CompletedProcess]:
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
-    return run_dir, run_train(*SMOKE, f"hydra.run.dir={run_dir}")
+    return run_dir, run_train(*smoke, f"hydra.run.dir={run_dir}")
 
 
-def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
+def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_steps):
     run_dir, done = smoke_run
     lines = done.stdout.splitlines()
     assert lines[0] == f"run directory: {run_dir}"  # where the run goes, first and last
@@ -75,7 +39,7 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     summary = json.loads((run_dir / "results.json").read_text())
     # smoke: 3 iterations x 2 trajectories x 20 steps
     assert (summary["iteration"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
-    assert summary["overrides"] == SMOKE  # hydra.run.dir is Hydra's own, kept in .hydra/hydra.yaml
+    assert summary["overrides"] == list(smoke)  # hydra.run.dir is Hydra's own, kept in .hydra/hydra.yaml
     assert summary["commit"] is None or len(summary["commit"].split("+")[0]) == 40  # what made the run
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
@@ -85,11 +49,21 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run):
     assert len(test_rows) == 2 and all(r["episode_len"] == 20 for r in test_rows)
 
 
-def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
-    overrides = [*SMOKE, "algo.iterations=6"]  # six iterations: room to kill between checkpoints
+def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
+    tmp_path,
+    smoke,
+    run_train,
+    train_command,
+    kill_after_first_checkpoint,
+    assert_same_state,
+    csv_steps,
+    untimed_history,
+):
+    overrides = [*smoke, "algo.iterations=6"]  # six iterations: room to kill between checkpoints
     reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
     run_train(*overrides, f"hydra.run.dir={reference_dir}")
-    killed_at = kill_after_first_checkpoint(overrides, run_dir)["iteration"]
+    command = train_command(*overrides, f"hydra.run.dir={run_dir}")
+    killed_at = kill_after_first_checkpoint(command, run_dir)["iteration"]
     assert 1 <= killed_at < 6, f"killed after {killed_at} iterations"
     assert not (run_dir / "results.json").exists()
 
@@ -99,6 +73,22 @@ def test_a_killed_run_resumes_to_the_same_counts(tmp_path):
     for key in ("iteration", "frames", "gradient_steps", "buffer_size"):
         assert resumed[key] == reference[key], key
     assert csv_steps(run_dir, "eval/test/return") == list(range(6))  # each iteration logged exactly once
+    # the state, bit for bit: every weight (and normaliser buffer) of the encoders and the dynamics,
+    # the optimizers' moments and steps, the replay buffer's steps, and the torch RNGs (global, the
+    # planner's, the sampler's) left for a next iteration. Not numpy's and python's global states: the
+    # entry point seeds neither and no step of a run draws from them, so they differ between any two
+    # processes, resumed or not (the checkpoint still carries them over).
+    final, uninterrupted = (
+        torch.load(checkpoint_path(d), weights_only=False) for d in (run_dir, reference_dir)
+    )
+    for key in ("modules", "optimizers", "buffer"):
+        assert_same_state(final[key], uninterrupted[key], key)
+    for key in ("torch", "generators"):
+        assert_same_state(final["rng"][key], uninterrupted["rng"][key], f"rng[{key!r}]")
+    assert len(final["buffer"]) == reference["buffer_size"] == 6 * 40
+    # and every evaluation's numbers, the last one's (what the table shows) included
+    assert_same_state(untimed_history(resumed), untimed_history(reference), "history")
+    assert resumed["history"][-1]["scalars"].keys() == reference["history"][-1]["scalars"].keys()
 
 
 @pytest.mark.parametrize(
@@ -179,11 +169,13 @@ def test_a_preset_without_infonce_needs_no_negatives_and_one_with_it_is_refused(
     assert not (tmp_path / "refused" / "checkpoints").exists()
 
 
-def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(smoke_run, tmp_path):
+def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(
+    smoke_run, tmp_path, smoke, run_train, train_command
+):
     run_dir, _ = smoke_run
     before = {p: p.stat().st_mtime_ns for p in run_dir.rglob("*") if p.is_file()}
     done = subprocess.run(
-        train_command(*SMOKE, f"hydra.run.dir={run_dir}"), capture_output=True, text=True, timeout=600
+        train_command(*smoke, f"hydra.run.dir={run_dir}"), capture_output=True, text=True, timeout=600
     )
     assert done.returncode != 0
     assert done.stderr.strip().splitlines()[-1] == (
@@ -197,7 +189,7 @@ def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(smoke_run, tmp
     shutil.copytree(run_dir, copy)
     (copy / "notes.txt").write_text("mine")
     (copy / "csv" / "scalars" / "stale.csv").write_text("0,1\n")
-    run_train(*SMOKE, "algo.iterations=1", "overwrite=true", f"hydra.run.dir={copy}")
+    run_train(*smoke, "algo.iterations=1", "overwrite=true", f"hydra.run.dir={copy}")
     assert json.loads((copy / "results.json").read_text())["iteration"] == 1  # a new run, from scratch
     assert not (copy / "csv" / "scalars" / "stale.csv").exists()  # the earlier run's files are gone
     assert (copy / "notes.txt").read_text() == "mine"  # and nothing else was touched
@@ -253,7 +245,7 @@ def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):
     assert checkpoint_path(tmp_path).read_bytes() == saved
 
 
-def test_a_kill_while_logging_leaves_each_step_in_the_csv_once(tmp_path):
+def test_a_kill_while_logging_leaves_each_step_in_the_csv_once(tmp_path, csv_steps):
     """The window CI hit: killed after the checkpoint, with part of an entry's rows in the CSV and no
     marker for it. The resumed run logs the entry again; the torn rows must not stay beside it."""
     history = [
@@ -279,7 +271,7 @@ def test_a_kill_while_logging_leaves_each_step_in_the_csv_once(tmp_path):
     assert marker.read_text() == "3" and marker.stat().st_ino != inode
 
 
-def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_path):
+def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_path, csv_steps):
     before = dict(os.environ)
     logger = RunLogger(tmp_path, exp_name="test", wandb=True, csv=True, config={"seed": 0})
     assert dict(os.environ) == before  # TorchRL's WandbLogger sets WANDB_MODE; we restore it
@@ -299,7 +291,7 @@ def test_wandb_runs_offline_in_the_run_dir_and_leaves_the_environment_alone(tmp_
     assert sync.returncode == 0 and "Would sync 1 run" in sync.stdout + sync.stderr
 
 
-def test_hydra_flags_pass_through(tmp_path):
+def test_hydra_flags_pass_through(tmp_path, train_command):
     done = subprocess.run(
         train_command("--cfg", "job", "budget=smoke", f"hydra.run.dir={tmp_path / 'run'}"),
         capture_output=True,

@@ -17,6 +17,7 @@ from torchrl.envs import Compose, GymEnv, TransformedEnv
 from tqdm import tqdm
 
 from domino_envs import ENV_IDS, SPLITS, check_env_id
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
 
@@ -75,8 +76,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--envs", nargs="+", default=list(ENV_IDS), metavar="ENV_ID")
     args = parser.parse_args(argv)
-    if args.steps < 1:
-        parser.error(f"--steps={args.steps} must be >= 1")
+    try:
+        check_positive_ints("--", steps=args.steps)
+    except ValueError as err:
+        parser.error(str(err))
     for env_id in args.envs:
         try:
             check_env_id(env_id)

@@ -39,7 +39,7 @@ from hydra.types import RunMode
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_domino.training.checkpoint import CheckpointError, checkpoint_path
+from torchrl_domino.training.checkpoint import CheckpointError, check_readable, checkpoint_path
 from torchrl_domino.training.config_checks import (
     CONFIG_NAME,
     GROUPS,
@@ -63,8 +63,10 @@ from torchrl_domino.training.run_dir import (
     HYDRA_FILES,
     WANDB_RUN_ID_FILE,
     RunDirError,
+    check_not_in_use,
     claim_run_dir,
     explicit_run_dir,
+    lock_run_dir,
 )
 from torchrl_domino.training.run_logger import RunLogger
 
@@ -86,6 +88,7 @@ def resume_overrides(overrides: Sequence[str]) -> list[str]:
         raise CheckpointError(f"resume={run_dir}: no {saved}; is it the directory of a torchrl_domino run?")
     if not checkpoint_path(run_dir).is_file():
         raise CheckpointError(f"resume={run_dir}: no checkpoint at {checkpoint_path(run_dir)}")
+    check_readable(checkpoint_path(run_dir))  # a truncated file: one line now, not after the build
     original = [o for o in yaml.safe_load(saved.read_text()) or [] if not o.startswith("hydra.run.dir=")]
     return [*original, f"hydra.run.dir={run_dir}", f"resume={run_dir}"]
 
@@ -221,12 +224,24 @@ def _finished(run_dir: Path) -> bool:
 
 
 def run(cfg: DictConfig) -> None:
-    """The Hydra task: build, (resume,) train, print the table, write ``results.json``."""
+    """The Hydra task: lock the run directory, build, (resume,) train, print the table, write
+    ``results.json``."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines would break the table
+    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
+    try:  # one run per directory, for this process's life (the kernel drops the lock if it is killed)
+        lock = lock_run_dir(run_dir)
+    except RunDirError as error:
+        raise _fail(error, run_dir, multirun) from None
+    try:
+        _run_locked(cfg, run_dir, multirun)
+    finally:
+        lock.release()
+
+
+def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
     # In a multirun the directory is named by the run's overrides, so rerunning the sweep's command
     # finds it again: a finished run is skipped and a killed one continues from its checkpoint.
-    multirun = HydraConfig.get().mode == RunMode.MULTIRUN
     if multirun and _finished(run_dir):
         log.info("run directory: %s (finished: results.json exists; skipped)", run_dir)
         return
@@ -236,6 +251,8 @@ def run(cfg: DictConfig) -> None:
     try:
         if not resuming and checkpoint_path(run_dir).is_file():  # a default-named dir reused
             claim_run_dir(run_dir, overwrite=cfg.overwrite, ignore=HYDRA_FILES)
+        if resuming:  # a truncated checkpoint: one line before the build (the load checks the rest)
+            check_readable(checkpoint_path(run_dir))
         trainer = build_trainer(cfg, run_dir, resuming=resuming)
         if resuming:
             trainer.resume()
@@ -280,8 +297,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         else:
             cfg = check_overrides(plain)
             run_dir = explicit_run_dir(overrides)
-            if run_dir is not None and cfg.resume is None and not any(o.startswith("-") for o in overrides):
-                claim_run_dir(run_dir, overwrite=cfg.overwrite)
+            if run_dir is not None and not any(o.startswith("-") for o in overrides):
+                check_not_in_use(run_dir)  # before Hydra writes .hydra/ into a live run's directory
+                if cfg.resume is None:
+                    claim_run_dir(run_dir, overwrite=cfg.overwrite)
     except (ConfigError, CheckpointError, RunDirError) as error:
         raise SystemExit(f"error: {error}") from None
     sys.argv = [sys.argv[0], *overrides]

@@ -30,6 +30,7 @@ import numpy as np
 from domino_envs.array_ops import indicator, square_norm
 from domino_envs.confounded import Confounded
 from domino_envs.confounders import ConfounderSpace, Setting
+from domino_envs.mujoco_model import load_model
 
 NO_CRIPPLE = -1
 
@@ -75,7 +76,9 @@ class MujocoScaling(Confounded):
     It stores the nominal ``body_mass``, ``body_inertia``, ``dof_damping`` and ``actuator_gear`` once the
     model exists and, at each reset with a pending setting, applies the rules of this module's docstring
     (``mass``, ``damping`` and, where ``cripple_name`` is set, the cripple), then ``mj_setConst``. It
-    leaves ``step`` and the reward to the gymnasium env: :class:`MujocoConfounded` adds the locomotion
+    compiles the model with ``domino_envs.mujoco_model.load_model`` (the same masses, without mujoco's
+    ``settotalmass`` warning at every env creation) and leaves ``step`` and the reward to the gymnasium
+    env: :class:`MujocoConfounded` adds the locomotion
     reward of the eight envs, ``domino_envs.any_mujoco`` keeps any MuJoCo env's own.
 
     Subclasses set ``confounder_space`` (with ``mass`` and ``damping``), ``gym_kwargs`` (arguments to the
@@ -97,6 +100,15 @@ class MujocoScaling(Confounded):
             "actuator_gear": model.actuator_gear.copy(),
         }
         self._init_confounders()
+
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """gymnasium's model and data, compiled by :func:`~domino_envs.mujoco_model.load_model` (no
+        ``settotalmass`` warning, the same masses)."""
+        model = load_model(self.fullpath)  # type: ignore[attr-defined]
+        # As gymnasium's own: only grow the offscreen framebuffer, never below the XML's size.
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)  # type: ignore[attr-defined]
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)  # type: ignore[attr-defined]
+        return model, mujoco.MjData(model)
 
     def _apply(self, setting: Setting) -> None:
         model, data = self.model, self.data  # type: ignore[attr-defined]

@@ -15,6 +15,7 @@ from tensordict import TensorDictBase
 from torch import Tensor, nn
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.modules import encode_context
 from torchrl_domino.training.envs import evaluation_settings
@@ -57,8 +58,7 @@ def collect_episodes(
     """``episodes_per_setting`` episodes of ``run.env_factory.episode_len`` steps in every setting of
     ``settings`` (``{"train": [...], "test": [...]}``), all in one batched rollout of ``policy``
     (``"run"``: the run's own planner or actor; ``"random"``), with a tqdm bar over the steps."""
-    if episodes_per_setting < 1:
-        raise AnalysisError(f"episodes_per_setting={episodes_per_setting} must be >= 1")
+    check_positive_ints(error=AnalysisError, episodes_per_setting=episodes_per_setting)
     rows = [
         (split, dict(s))
         for split in SPLITS
@@ -105,8 +105,7 @@ class ContextPoints:
 def context_points(encoder: nn.Module, episodes: Episodes, stride: int = 5) -> ContextPoints:
     """The context g_φ gives at every ``stride``-th step whose history is full (no pre-episode slot),
     inside each env's first episode: what the planner or the policy conditions on there."""
-    if stride < 1:
-        raise AnalysisError(f"stride={stride} must be >= 1")
+    check_positive_ints(error=AnalysisError, stride=stride)
     rollout = episodes.rollout
     batch, steps = rollout.shape[:2]
     time = torch.arange(steps).expand(batch, steps)

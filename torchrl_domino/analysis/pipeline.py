@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis import figures
 from torchrl_domino.analysis.collecting import (
     ContextPoints,
@@ -75,14 +76,16 @@ class AnalysisOptions:
 
     def check(self) -> None:
         """One-line :class:`AnalysisError` for a value the analysis cannot use."""
-        for name in ("episodes_per_setting", "projection_settings", "stride"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise AnalysisError(f"--{name.replace('_', '-')}={value!r} must be a positive int")
-        for name in ("train_settings", "test_settings"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-                raise AnalysisError(f"--{name.replace('_', '-')}={value!r} must be a positive int (or all)")
+
+        def options(*names: str) -> dict[str, object]:
+            return {name.replace("_", "-"): getattr(self, name) for name in names}
+
+        check_positive_ints(
+            "--", error=AnalysisError, **options("episodes_per_setting", "projection_settings", "stride")
+        )
+        check_positive_ints(
+            "--", or_none="(or all)", error=AnalysisError, **options("train_settings", "test_settings")
+        )
         if self.policy not in POLICIES:
             raise AnalysisError(
                 f"--policy={self.policy!r} is not allowed; choose one of {', '.join(POLICIES)}"

@@ -33,6 +33,8 @@ from torch import Tensor
 from torchrl.data import ReplayBuffer, SliceSampler, find_start_stop_traj
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
+from torchrl_domino.transitions import history_slots, transitions
 
 __all__ = ["ContextBatchSampler", "positive_other_episode"]
 
@@ -42,18 +44,6 @@ class _MissingKeyError(KeyError, ValueError):
 
     def __str__(self) -> str:  # KeyError would print the message quoted
         return str(self.args[0])
-
-
-def _positive_int(name: str, value: object) -> int:
-    # bool is an int subclass; True would silently mean 1.
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return value
-
-
-def _next_key(key: NestedKey) -> tuple[str, ...]:
-    key = unravel_key(key)
-    return ("next", key) if isinstance(key, str) else ("next", *key)
 
 
 def _randint_below(high: Tensor, generator: torch.Generator | None) -> Tensor:
@@ -233,18 +223,24 @@ class ContextBatchSampler:
             raise ValueError(
                 f"replay_buffer must be a torchrl ReplayBuffer, got {type(replay_buffer).__name__}"
             )
-        self.history_len = _positive_int("history_len", history_len)
-        self.future_len = _positive_int("future_len", future_len)
-        self.segment_len = (
-            self.history_len if segment_len is None else _positive_int("segment_len", segment_len)
+        optional = {} if segment_len is None else {"segment_len": segment_len}
+        check_positive_ints(
+            history_len=history_len,
+            future_len=future_len,
+            **optional,
+            num_negatives=num_negatives,
+            batch_size=batch_size,
         )
-        self.num_negatives = _positive_int("num_negatives", num_negatives)
-        self.batch_size = _positive_int("batch_size", batch_size)
+        self.history_len = history_len
+        self.future_len = future_len
+        self.segment_len = history_len if segment_len is None else segment_len
+        self.num_negatives = num_negatives
+        self.batch_size = batch_size
         self.replay_buffer = replay_buffer
         self.traj_key = unravel_key(traj_key)
         self.setting_key = unravel_key(setting_key)
         self.observation_key = unravel_key(observation_key)
-        self.next_observation_key = _next_key(observation_key)
+        self.next_observation_key = unravel_key(("next", observation_key))
         self.action_key = unravel_key(action_key)
         self.confounders_key = None if confounders_key is None else unravel_key(confounders_key)
         self.drop_short_trajectories = bool(drop_short_trajectories)
@@ -477,8 +473,8 @@ class ContextBatchSampler:
         """
         positions, masks = [], []
         for rows, ends, length in requests:
-            slot_time = ends.unsqueeze(-1) - length + torch.arange(length, device=ends.device)
-            masks.append(slot_time >= 0)
+            slot_time, mask = history_slots(ends, length)  # [*S, length]; slot times from the stored start
+            masks.append(mask)
             positions.append((table.start[rows].unsqueeze(-1) + slot_time.clamp(min=0)) % table.num_steps)
         flat_pos = torch.cat([p.reshape(-1) for p in positions])
         flat_mask = torch.cat([m.reshape(-1) for m in masks])
@@ -486,10 +482,10 @@ class ContextBatchSampler:
         num = flat_pos.numel()
         obs = columns["observation"].index_select(0, flat_pos).reshape(num, -1)
         next_obs = columns["next_observation"].index_select(0, flat_pos).reshape(num, -1)
-        action = columns["action"].index_select(0, flat_pos).reshape(num, -1).to(obs.dtype)
-        transitions = torch.cat([obs, action, next_obs - obs], dim=-1)
-        transitions.masked_fill_(~flat_mask.unsqueeze(-1), 0)  # slots before a trajectory's start
-        chunks = transitions.split([p.numel() for p in positions])
+        action = columns["action"].index_select(0, flat_pos).reshape(num, -1)
+        slots = transitions(obs, action, next_obs)  # [num, D]
+        slots.masked_fill_(~flat_mask.unsqueeze(-1), 0)  # slots before a trajectory's start
+        chunks = slots.split([p.numel() for p in positions])
         return [
             (chunk.reshape(*pos.shape, -1), mask, torch.where(mask, pos, -1))
             for chunk, pos, mask in zip(chunks, positions, masks, strict=True)

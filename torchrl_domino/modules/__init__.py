@@ -1,6 +1,6 @@
 """Models: the context encoder g_φ, the trajectory encoder h_w and the contextual dynamics f_ϕ."""
 
-from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet, transition_dim
+from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet
 from torchrl_domino.modules.context_policy import ContextConditionedMLP, make_actor, make_critic
 from torchrl_domino.modules.dynamics import CONTEXT_MODES, ContextualDynamics, ContextualDynamicsNet
 from torchrl_domino.modules.encoder_contract import (
@@ -12,6 +12,7 @@ from torchrl_domino.modules.encoder_contract import (
 from torchrl_domino.modules.normalizer import Normalizer
 from torchrl_domino.modules.oracle_encoder import OracleContextEncoder
 from torchrl_domino.modules.trajectory_encoder import TrajectoryEncoder, TrajectoryEncoderNet
+from torchrl_domino.transitions import transition_dim
 
 __all__ = [
     "CONTEXT_MODES",

@@ -9,12 +9,9 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules.history_bodies import history_body
-
-
-def transition_dim(obs_dim: int, act_dim: int) -> int:
-    """Features of one history slot ``(s, a, s' − s)``: ``D = 2·obs_dim + act_dim``."""
-    return 2 * obs_dim + act_dim
+from torchrl_domino.transitions import transition_dim
 
 
 class ContextEncoderNet(nn.Module):
@@ -42,9 +39,7 @@ class ContextEncoderNet(nn.Module):
         **set_options,
     ) -> None:
         super().__init__()
-        for name, value in (("num_contexts", num_contexts), ("context_dim", context_dim)):
-            if value < 1:
-                raise ValueError(f"{name}={value} must be >= 1")
+        check_positive_ints(num_contexts=num_contexts, context_dim=context_dim)
         self.num_contexts = num_contexts
         self.context_dim = context_dim
         self.history_len = history_len

@@ -16,6 +16,7 @@ from torch import Tensor, nn
 from torchrl.modules import MLP
 
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules.normalizer import Normalizer
 
 CONTEXT_MODES = ("input", "heads", "none")
@@ -55,9 +56,7 @@ class DynamicsCore(nn.Module):
             raise ValueError(f"context_mode={context_mode!r} is not allowed; choose one of {CONTEXT_MODES}")
         if context_mode != "none" and context_size < 1:
             raise ValueError(f"context_mode={context_mode!r} needs context_size >= 1, got {context_size}")
-        for name, value in (("num_heads", num_heads), ("hidden_size", hidden_size), ("depth", depth)):
-            if value < 1:
-                raise ValueError(f"{name}={value} must be >= 1")
+        check_positive_ints(num_heads=num_heads, hidden_size=hidden_size, depth=depth)
         self.obs_dim = obs_dim
         self.context_mode = context_mode
         self.num_heads = num_heads
@@ -110,8 +109,7 @@ class ContextualDynamicsNet(nn.Module):
         ensemble_size: int = 1,
     ) -> None:
         super().__init__()
-        if ensemble_size < 1:
-            raise ValueError(f"ensemble_size={ensemble_size} must be >= 1")
+        check_positive_ints(ensemble_size=ensemble_size)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.context_size = context_size if context_mode != "none" else 0
         self.ensemble_size = ensemble_size

@@ -9,8 +9,8 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from torchrl_domino import keys
-from torchrl_domino.modules.context_encoder import transition_dim
 from torchrl_domino.modules.history_bodies import SetHistoryBody, history_body
+from torchrl_domino.transitions import transition_dim
 
 
 class TrajectoryEncoderNet(nn.Module):

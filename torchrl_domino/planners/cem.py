@@ -26,6 +26,7 @@ from torchrl_domino import keys
 from torchrl_domino._checks import as_compute_dtype, check_positive_ints
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.modules.folded_dynamics import FoldedDynamics
+from torchrl_domino.transitions import split_transitions
 
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
 DoneFn = Callable[[Tensor], Tensor]
@@ -50,7 +51,7 @@ class CEMPlanner(TensorDictModuleBase):
 
     Args:
         dynamics: the learned model (anything with ``predict_delta``, ``num_heads``, ``ensemble_size``).
-        reward_fn: ``r(obs, action, next_obs)``, batched (the env's ``unwrapped.reward_fn``).
+        reward_fn: ``r(obs, action, next_obs)``, batched (``ConfounderSampler.reward_fn``, the env's).
         action_low, action_high: ``[a]`` bounds; actions never leave them.
         context_encoder: encodes ``history`` when the tensordict has no ``context``.
         done_fn: ``done(next_obs)``; reward stops accruing after a predicted termination.
@@ -162,13 +163,10 @@ class CEMPlanner(TensorDictModuleBase):
     def select_heads(self, history: Tensor, mask: Tensor, context: Tensor | None) -> Tensor:
         """Per env, the head with the lowest squared error of its predicted ``s' − s`` over the last
         ``adaptive_window`` valid transitions of ``history`` (Appendix D.4); a random head where there
-        is no valid transition. ``[B, H, D], [B, H] -> [B]`` (long)."""
+        is no valid transition. ``history`` ``[B, H, 2·o + a]``, ``mask`` ``[B, H]`` -> ``[B]`` (long)."""
         window = self.adaptive_window or history.shape[-2]
         history, mask = history[:, -window:], mask[:, -window:]
-        obs_dim = (history.shape[-1] - self.action_low.shape[0]) // 2
-        state = history[..., :obs_dim]
-        action = history[..., obs_dim : history.shape[-1] - obs_dim]
-        delta = history[..., history.shape[-1] - obs_dim :]
+        state, action, delta = split_transitions(history, act_dim=self.action_low.shape[0])
         if context is not None:
             context = context.unsqueeze(1)
         predicted, _ = self._delta(state, action, context)  # [B, W, E, K, o]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import random
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -30,25 +31,87 @@ def checkpoint_path(run_dir: str | Path) -> Path:
 
 
 def save_checkpoint(run_dir: str | Path, state: dict[str, Any]) -> Path:
-    """Writes ``state`` to ``run_dir/checkpoints/last.pt`` atomically (a kill mid-write leaves the
-    previous checkpoint intact)."""
+    """Writes ``state`` to ``run_dir/checkpoints/last.pt`` atomically.
+
+    The new checkpoint goes to a temporary file in the same directory, is flushed and fsync'd, and only
+    then renamed over ``last.pt`` (then the directory is fsync'd, so the rename survives a power cut).
+    A kill or an error mid-write leaves the previous checkpoint intact; a failed write removes its
+    temporary file.
+    """
     path = checkpoint_path(run_dir)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save({"format_version": FORMAT_VERSION, **state}, tmp)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as file:
+            torch.save({"format_version": FORMAT_VERSION, **state}, file)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
     return path
 
 
+def _fsync_dir(directory: Path) -> None:
+    """Makes a rename in ``directory`` durable (a no-op where directories cannot be opened)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # Windows cannot open a directory
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _short_reason(error: BaseException, limit: int = 160) -> str:
+    """The first line of ``error`` (torch's messages can run to many lines), at most ``limit`` chars."""
+    lines = str(error).strip().splitlines()
+    reason = lines[0].strip() if lines else ""
+    reason = f"{type(error).__name__}: {reason}" if reason else type(error).__name__
+    return reason if len(reason) <= limit else reason[: limit - 3] + "..."
+
+
+def unreadable(path: Path, error: BaseException) -> CheckpointError:
+    """The one-line error for a checkpoint that cannot be read (truncated, corrupt, not a checkpoint)."""
+    return CheckpointError(
+        f"checkpoint {path} is unreadable (truncated or corrupt: {_short_reason(error)}); "
+        "restore it from a copy, or start the run over with overwrite=true"
+    )
+
+
+def check_readable(path: str | Path) -> None:
+    """A cheap test that ``path`` is a whole checkpoint file, without loading it.
+
+    ``torch.save`` writes a zip archive whose directory sits at the end, so a truncated file has none.
+    This catches truncation before a run starts; :func:`load_checkpoint` catches the rest.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if not archive.namelist():
+                raise zipfile.BadZipFile("empty archive")
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
+        raise unreadable(path, error) from None
+
+
 def load_checkpoint(run_dir: str | Path) -> dict[str, Any]:
-    """Reads ``run_dir``'s latest checkpoint; raises :class:`CheckpointError` naming the path."""
+    """Reads ``run_dir``'s latest checkpoint.
+
+    Raises :class:`CheckpointError` with a one-line message naming the path when the file is missing,
+    truncated or corrupt, or from another format version.
+    """
     path = checkpoint_path(run_dir)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}; a run writes one at the end of each iteration")
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as error:  # torch raises several types for truncated or foreign files
-        raise CheckpointError(f"cannot read checkpoint {path}: {error}") from error
+        raise unreadable(path, error) from error
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION:
         found = state.get("format_version") if isinstance(state, dict) else type(state).__name__
         raise CheckpointError(

@@ -224,10 +224,9 @@ def env_info(env_id: str) -> EnvInfo:
 def evaluation_settings(space: ConfounderSpace, split: str, max_settings: int | None) -> list[dict]:
     """The settings of ``split`` to evaluate: all of them, or ``max_settings`` spread evenly over the
     split's Cartesian product (deterministic, so every iteration and every run sees the same ones)."""
+    check_positive_ints(or_none="or null (all settings)", max_settings=max_settings)
     settings = space.settings(split)
     if max_settings is None or max_settings >= len(settings):
         return settings
-    if max_settings < 1:
-        raise ValueError(f"max_settings={max_settings} must be >= 1 or null (all settings)")
     step = len(settings) / max_settings
     return [settings[int(i * step + step / 2)] for i in range(max_settings)]

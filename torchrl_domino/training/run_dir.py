@@ -4,13 +4,28 @@ Hydra writes ``.hydra/`` into ``hydra.run.dir`` before the task starts, so reusi
 earlier run would replace that run's saved overrides (what ``resume=`` reads) and then its checkpoint,
 results and logs. The check runs before Hydra does; ``overwrite=true`` removes the earlier run's files
 first (only the files a run writes, nothing else in the directory).
+
+A run also holds an exclusive advisory lock (``fcntl.flock``) on ``<run_dir>/.lock`` for its whole life
+(:func:`lock_run_dir`), so a second run started into a live run's directory is refused. The kernel drops
+the lock when the process ends, however it ends, so a killed run leaves nothing stuck: the file stays,
+unlocked, and the next run takes it. The lock file is not one of ``RUN_FILES``: it does not make a
+directory "hold a run", and ``overwrite=true`` never removes it (removing a lock file while a process
+holds it would let two runs lock two different files). Where ``fcntl`` does not exist (Windows) runs are
+not locked.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
+from types import TracebackType
+
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory file locks; runs go unlocked there
+    fcntl = None  # type: ignore[assignment]
 
 from torchrl_domino.training.checkpoint import CHECKPOINT_DIR
 
@@ -31,6 +46,112 @@ RUN_FILES = (
 
 class RunDirError(ValueError):
     """``hydra.run.dir`` names the directory of an earlier run."""
+
+
+# The advisory lock a live run holds (see the module docstring); deliberately not in RUN_FILES.
+LOCK_FILE = ".lock"
+
+
+class RunDirInUseError(RunDirError):
+    """Another live process holds the run directory's lock."""
+
+
+def _holder(fd: int) -> str:
+    """The pid the lock's holder wrote into the lock file, or ``unknown``."""
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    except OSError:
+        text = ""
+    return text if text.isdigit() else "unknown"
+
+
+def _in_use(run_dir: Path, fd: int) -> RunDirInUseError:
+    return RunDirInUseError(
+        f"{run_dir} is in use by a live run (pid {_holder(fd)}); wait for it, or pick another directory"
+    )
+
+
+class RunLock:
+    """The exclusive lock of one run directory, held from :meth:`acquire` until :meth:`release`.
+
+    It is a ``fcntl.flock`` on ``<run_dir>/.lock``, which holds the holder's pid (for the error
+    message). Use it as a context manager, or acquire and release it around the run.
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / LOCK_FILE
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        """Whether this object holds the lock now."""
+        return self._fd is not None
+
+    def acquire(self) -> RunLock:
+        """Takes the lock without waiting; raises :class:`RunDirInUseError` when a live run holds it."""
+        if fcntl is None or self._fd is not None:
+            return self
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)  # not inherited by exec'd children
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            error = _in_use(self.run_dir, fd)
+            os.close(fd)
+            raise error from None
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Drops the lock (the file stays; the next run locks it again). Safe to call twice."""
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)  # closing the only descriptor releases the flock
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.release()
+
+
+def lock_run_dir(run_dir: str | Path) -> RunLock:
+    """The held lock of ``run_dir`` (see :class:`RunLock`); raises :class:`RunDirInUseError` with a
+    one-line message naming the directory and the live run's pid when another process holds it."""
+    return RunLock(run_dir).acquire()
+
+
+def check_not_in_use(run_dir: str | Path) -> None:
+    """Raises :class:`RunDirInUseError` when a live run holds ``run_dir``'s lock; creates nothing.
+
+    Used before Hydra starts (which would write ``.hydra/`` into the directory), so a second run into a
+    live run's directory touches none of its files.
+    """
+    if fcntl is None:
+        return
+    run_dir = Path(run_dir)
+    try:
+        fd = os.open(run_dir / LOCK_FILE, os.O_RDONLY)
+    except OSError:  # no lock file (or no directory): no run has started there
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise _in_use(run_dir, fd) from None
+    finally:
+        os.close(fd)  # also drops the shared lock just taken
 
 
 # What Hydra has already written for the run now starting, once the task runs.

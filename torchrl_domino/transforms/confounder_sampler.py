@@ -20,6 +20,7 @@ from torchrl.envs.transforms import Compose
 
 from domino_envs import SPLITS, ConfounderSpace, Setting
 from torchrl_domino import keys
+from torchrl_domino._checks import check_positive_ints
 
 # Mixed into every seed so the sampler's stream never equals the env's own reset-noise stream.
 _SAMPLER_SALT = 0x0C0F0D
@@ -61,8 +62,16 @@ class ConfounderSampler(Transform):
             ``None`` (the default) cycles through the whole list. Random sampling ignores it.
         confounders_key / setting_id_key: output keys.
 
-    ``reward_fn``, ``done_fn`` and ``confounder_space`` expose the env's batched reward and
-    termination functions and its confounders, for planners and scripts.
+    Public accessors, so that planners, scripts and docs never reach through ``env.base_env``:
+
+    * :attr:`reward_fn`: the env's batched ``reward_fn(obs, action, next_obs)`` (what
+      :class:`~torchrl_domino.planners.CEMPlanner` scores imagined transitions with), or ``None``;
+    * :attr:`done_fn`: the env's batched termination rule ``done_fn(next_obs)``, or ``None``;
+    * :attr:`confounder_space`: the env's confounders (names, train/test sets, setting ids);
+    * :attr:`gym_env`: the unwrapped gymnasium env itself (``confounders``, the setting in effect).
+
+    They need the sampler attached to its env (``TransformedEnv(GymEnv(...), sampler)``), e.g.
+    ``env.transform[0].reward_fn`` when the sampler comes first in a ``Compose``.
 
     The sampler must sit directly on an unbatched ``GymEnv`` of a ``domino_envs`` id, because it sets
     the physics of that simulator; in a ``ParallelEnv`` put it inside each worker's env::
@@ -112,6 +121,12 @@ class ConfounderSampler(Transform):
         self._cycle = None
 
     @property
+    def gym_env(self) -> Any:
+        """The unwrapped ``domino_envs`` gymnasium env whose physics this sampler sets (its
+        ``confounders`` are the setting in effect; ``set_confounders`` changes it)."""
+        return self._env()
+
+    @property
     def confounder_space(self) -> ConfounderSpace:
         """The env's confounders: names, train and test sets, setting ids."""
         return self._env().confounder_space
@@ -155,7 +170,7 @@ class ConfounderSampler(Transform):
                     f"{tuple(base.batch_size)}; in a ParallelEnv/SerialEnv put the sampler inside "
                     "each worker's env"
                 )
-            gym_env = getattr(getattr(base, "_env", None), "unwrapped", None)
+            gym_env = getattr(base, "unwrapped", None)  # a GymEnv forwards it to its gymnasium env
             if not hasattr(gym_env, "confounder_space"):
                 raise ValueError(
                     f"ConfounderSampler needs a domino_envs environment, got {base!r}; use "
@@ -364,10 +379,7 @@ def draw_schedule(
     drawing without replacement gives ``min(ceil(num_episodes / episodes_per_setting), n)``
     distinct settings.
     """
-    if num_episodes < 1 or episodes_per_setting < 1:
-        raise ValueError(
-            f"num_episodes={num_episodes} and episodes_per_setting={episodes_per_setting} must be >= 1"
-        )
+    check_positive_ints(num_episodes=num_episodes, episodes_per_setting=episodes_per_setting)
     candidates = space.settings(_check_split(split))
     rng = generator if generator is not None else np.random.default_rng()
     needed = -(-num_episodes // episodes_per_setting)

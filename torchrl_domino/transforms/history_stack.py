@@ -11,7 +11,8 @@ Two ways to get the same tensor:
 * :func:`rebuild_history` recomputes it from stored trajectories (for training, so that the
   ``H``-fold stacked tensor need not be stored in a replay buffer).
 
-Both give bit-identical results; the tests check it.
+Both give bit-identical results; the tests check it. The slot layout itself (and the rule that
+masks the slots before an episode's start) lives in :mod:`torchrl_domino.transitions`.
 """
 
 from __future__ import annotations
@@ -28,7 +29,15 @@ from torch import Tensor
 from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import Transform
 
+from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.keys import ACTION, HISTORY, HISTORY_MASK, OBSERVATION, TRAJ_IDS
+from torchrl_domino.transitions import (
+    history_slots,
+    transition_dim,
+    transition_parts,
+    transitions,
+    transitions_into,
+)
 
 __all__ = ["HistoryStack", "rebuild_history"]
 
@@ -39,18 +48,6 @@ _CASTS: dict[torch.dtype, Callable[[Tensor], Tensor]] = {
     torch.float16: Tensor.half,
     torch.bfloat16: Tensor.bfloat16,
 }
-
-
-def _check_history_len(history_len: int) -> int:
-    # bool is an int subclass; True would silently mean H = 1.
-    if isinstance(history_len, bool) or not isinstance(history_len, int) or history_len < 1:
-        raise ValueError(f"history_len must be a positive int, got {history_len!r}")
-    return history_len
-
-
-def _next_key(key: NestedKey) -> tuple[str, ...]:
-    key = unravel_key(key)
-    return ("next", key) if isinstance(key, str) else ("next", *key)
 
 
 def _flatten_event(x: Tensor, event_ndim: int) -> Tensor:
@@ -72,7 +69,7 @@ class HistoryStack(Transform):
     Written entries, at the root tensordict from which the policy picks ``a_t`` (and under
     ``"next"`` after each step, where they are the root entries of ``t + 1``):
 
-    * ``history_key``: ``[*batch, H, D]`` with ``D = obs_dim + act_dim + obs_dim``; slot
+    * ``history_key``: ``[*batch, H, D]`` with ``D = 2·obs_dim + act_dim``; slot
       ``j`` holds the transition ``k = t − H + j`` (oldest first, newest last); dtype is that of
       the observation spec (float64 for raw MuJoCo observations). Observation and action event
       dimensions are flattened; a scalar (e.g. categorical) action counts as ``act_dim = 1``.
@@ -124,7 +121,8 @@ class HistoryStack(Transform):
         history_key: NestedKey = HISTORY,
         mask_key: NestedKey = HISTORY_MASK,
     ) -> None:
-        self.history_len = _check_history_len(history_len)
+        check_positive_ints(history_len=history_len)
+        self.history_len = history_len
         self.observation_key = unravel_key(observation_key)
         self.action_key = unravel_key(action_key)
         self.history_key = unravel_key(history_key)
@@ -168,7 +166,7 @@ class HistoryStack(Transform):
         act_dim = math.prod(act_event)  # prod(()) == 1: a scalar action is one feature
         self._obs_event_ndim = len(obs_event)
         self._act_event_ndim = len(act_event)
-        self._feature_dim = 2 * obs_dim + act_dim
+        self._feature_dim = transition_dim(obs_dim, act_dim)
         self._dtype = obs_spec.dtype
         # Tensor.double() & co. skip the dtype-argument parsing of .to(dtype), a few µs per step.
         self._cast = _CASTS.get(self._dtype, partial(Tensor.to, dtype=self._dtype))
@@ -268,14 +266,18 @@ class HistoryStack(Transform):
     def _append_transition_torch(
         self, history: Tensor, mask: Tensor, obs: Tensor, action: Tensor, next_obs: Tensor
     ) -> tuple[Tensor, Tensor]:
-        """The device-agnostic path: shift by one slot and append ``(s, a, s' − s)``."""
+        """The device-agnostic path: shift by one slot and append ``(s, a, s' − s)``.
+
+        ``history`` ``[*b, H, D]``, ``mask`` ``[*b, H]``; ``obs``/``next_obs`` ``[*b, o]``,
+        ``action`` ``[*b, a]``.
+        """
         if action.dtype != obs.dtype:
-            action = self._cast(action)
+            action = self._cast(action)  # cheaper than the .to(dtype) transition_parts would do
         # Each torch op costs a few µs on CPU, as much as the arithmetic here, so the shift and the
         # append are one cat on the flattened history: [*b, H*D] minus the oldest D, plus the new.
         # (Basic slicing and view_as are measurably cheaper here than narrow and view(shape).)
         kept = history.flatten(-2)[..., self._feature_dim :]
-        new_history = torch.cat([kept, obs, action, next_obs - obs], dim=-1).view_as(history)
+        new_history = torch.cat([kept, *transition_parts(obs, action, next_obs)], dim=-1).view_as(history)
         new_mask = torch.cat([mask[..., 1:], self._true(mask)], dim=-1)
         return new_history, new_mask
 
@@ -313,14 +315,9 @@ def _append_transition_numpy(
     the inputs.
     """
     history_np, mask_np = history.numpy(), mask.numpy()
-    obs_np, action_np, next_obs_np = obs.numpy(), action.numpy(), next_obs.numpy()
-    obs_dim, act_dim = obs_np.shape[-1], action_np.shape[-1]
     new_history = np.empty_like(history_np)
     new_history[..., :-1, :] = history_np[..., 1:, :]
-    newest = new_history[..., -1, :]
-    newest[..., :obs_dim] = obs_np
-    newest[..., obs_dim : obs_dim + act_dim] = action_np  # casts to the history dtype
-    np.subtract(next_obs_np, obs_np, out=newest[..., obs_dim + act_dim :])
+    transitions_into(new_history[..., -1, :], obs.numpy(), action.numpy(), next_obs.numpy())
     new_mask = np.empty_like(mask_np)
     new_mask[..., :-1] = mask_np[..., 1:]
     new_mask[..., -1] = True
@@ -396,29 +393,28 @@ def rebuild_history(
         ``mask`` ``[..., T, H]`` bool: the entries :class:`HistoryStack` writes at the root of
         each step ``t``. Its ``("next", ...)`` entries are the root entries of ``t + 1``.
     """
-    history_len = _check_history_len(history_len)
+    check_positive_ints(history_len=history_len)
     batch = trajectory.batch_size
     if len(batch) == 0:
         raise ValueError("rebuild_history needs a tensordict with a time dim (shape [..., T])")
     obs = trajectory.get(observation_key)
-    next_obs = trajectory.get(_next_key(observation_key))
+    next_obs = trajectory.get(unravel_key(("next", observation_key)))
     action = trajectory.get(action_key)
     nb = len(batch)
     obs = _flatten_event(obs, obs.ndim - nb)
     next_obs = _flatten_event(next_obs, next_obs.ndim - nb)
-    action = _flatten_event(action, action.ndim - nb).to(obs.dtype)
-    transitions = torch.cat([obs, action, next_obs - obs], dim=-1)  # [..., T, D]
+    action = _flatten_event(action, action.ndim - nb)
+    slots = transitions(obs, action, next_obs)  # [..., T, D]
 
     num_steps = batch[-1]
-    steps = torch.arange(num_steps, device=transitions.device)
+    steps = torch.arange(num_steps, device=slots.device)
     start = _episode_starts(trajectory, traj_key, init_key, done_key)
     # Index of the first step of the episode that step t belongs to.
     episode_first = torch.where(start, steps, 0).cummax(dim=-1).values  # [..., T]
 
     # With H zero rows in front, rows t..t+H-1 of the padded tensor are transitions t-H..t-1.
-    padded = torch.nn.functional.pad(transitions, (0, 0, history_len, 0))
+    padded = torch.nn.functional.pad(slots, (0, 0, history_len, 0))
     windows = padded.unfold(-2, history_len, 1)[..., :num_steps, :, :].transpose(-1, -2)
-    slot_step = steps[:, None] - history_len + torch.arange(history_len, device=steps.device)
-    mask = slot_step >= episode_first[..., None]  # [..., T, H]
+    _, mask = history_slots(steps, history_len, episode_first)  # [..., T, H]
     history = torch.where(mask[..., None], windows, torch.zeros((), dtype=windows.dtype))
     return history, mask

@@ -66,7 +66,7 @@ from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.probing import (
     collect_random_episodes,
     episode_contexts,
@@ -351,7 +351,7 @@ def test_prediction_errors(
     """1- and 5-step MSE on test-setting episodes, for steps t < H (masked histories) and t ≥ H."""
     info = env_info(env_id)
     rollout = with_history(data, history_len).reshape(-1, episode_len)
-    planner = CEMPlanner(  # only for its adaptive head selection, as the recipes evaluate
+    planner = ContextCEMPlanner(  # only for its adaptive head selection, as the recipes evaluate
         model.dynamics,
         info.reward_fn,
         torch.tensor(info.action_low),

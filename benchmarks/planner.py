@@ -1,11 +1,11 @@
-"""CEM planning throughput: our ``CEMPlanner`` against TorchRL's, and against this machine's matmul peak.
+"""CEM planning throughput: our ``ContextCEMPlanner`` against TorchRL's, and against the matmul peak.
 
 Everything runs at the paper's settings (population 200, 50 elites, 5 CEM iterations, horizon 30) on one
 randomly initialised ``ContextualDynamics(obs_dim=17, act_dim=6, context_size=20, context_mode="input",
 num_heads=3)`` (HalfCheetah sizes, a 4 × 200 Swish trunk, a 2 × 10 context, normalisers fitted on random
 data), scored with HalfCheetah's ``reward_fn`` (``domino_envs/HalfCheetah-m-d-v0``). The run measures:
 
-1. actions/s of ``torchrl_domino.planners.CEMPlanner`` for B = 1 and B = 8 envs planned in one call, in
+1. actions/s of ``torchrl_domino.planners.ContextCEMPlanner`` for B = 1 and B = 8 envs planned in one call, in
    fp32 and (when the planner takes ``compute_dtype``) bf16. The context is given in the tensordict, so
    no encoder runs; ``history``/``history_mask`` are random and feed the adaptive head selection;
 2. actions/s of ``torchrl.modules.CEMPlanner`` (``num_candidates=200, top_k=50, planning_horizon=30,
@@ -217,7 +217,7 @@ def build_our_planners(
 ) -> dict[str, nn.Module]:
     """``{"fp32": planner, "bf16": planner}`` (bf16 only if the planner takes ``compute_dtype``)."""
     try:
-        from torchrl_domino.planners import CEMPlanner
+        from torchrl_domino.planners import ContextCEMPlanner
     except ImportError as err:
         if not quiet:
             print(f"# our planner is not available ({err}); measuring TorchRL's side and the peak only")
@@ -231,9 +231,9 @@ def build_our_planners(
         "num_elites": NUM_ELITES,
         "iterations": ITERATIONS,
     }
-    planners = {"fp32": CEMPlanner(dynamics, reward_fn, **kwargs)}
-    if "compute_dtype" in inspect.signature(CEMPlanner).parameters:
-        planners["bf16"] = CEMPlanner(dynamics, reward_fn, compute_dtype=torch.bfloat16, **kwargs)
+    planners = {"fp32": ContextCEMPlanner(dynamics, reward_fn, **kwargs)}
+    if "compute_dtype" in inspect.signature(ContextCEMPlanner).parameters:
+        planners["bf16"] = ContextCEMPlanner(dynamics, reward_fn, compute_dtype=torch.bfloat16, **kwargs)
     elif not quiet:
         print("# our planner has no compute_dtype argument: fp32 only")
     return {name: planner.to(device) for name, planner in planners.items()}

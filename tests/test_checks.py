@@ -3,7 +3,7 @@
 import pytest
 
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.0, True, None, "8"])
@@ -18,7 +18,7 @@ def test_positive_ints_pass():
 
 def test_the_planner_names_its_bad_argument():
     with pytest.raises(ValueError, match=r"^population=0 must be a positive int$"):
-        CEMPlanner(dynamics=None, reward_fn=None, action_low=[-1.0], action_high=[1.0], population=0)
+        ContextCEMPlanner(dynamics=None, reward_fn=None, action_low=[-1.0], action_high=[1.0], population=0)
 
 
 def test_none_may_be_allowed_and_the_message_says_what_it_means():

@@ -12,7 +12,7 @@ from user_encoder import GRUContextEncoder
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.modules import context_shape
 from torchrl_domino.objectives import build_context_model
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.probing import collect_random_episodes
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
@@ -46,7 +46,7 @@ def test_a_user_encoder_in_a_plain_script():
     assert all(not torch.equal(b, p) for b, p in zip(before, model.context_encoder.parameters(), strict=True))
 
     info = env_info(PENDULUM)
-    planner = CEMPlanner(
+    planner = ContextCEMPlanner(
         model.dynamics,
         info.reward_fn,
         torch.tensor(info.action_low),

@@ -17,7 +17,7 @@ import torch
 import domino_envs
 from domino_envs import make_confounded, register_confounded
 from domino_envs.confounders import MUJOCO_TEST, MUJOCO_TRAIN
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.train import build_trainer, main
 from torchrl_domino.training import DominoEnvFactory, make_env
 from torchrl_domino.training.config_checks import compose_config
@@ -304,7 +304,7 @@ def test_the_model_based_trainer_and_the_planner_refuse_it_too(tmp_path):
     assert f"error: {error.value}" == REFUSAL
     assert not (tmp_path / "run").exists()
     with pytest.raises(ValueError, match=r"^reward_fn=None is not callable; the planner needs"):
-        CEMPlanner(torch.nn.Identity(), None, [-1.0], [1.0])
+        ContextCEMPlanner(torch.nn.Identity(), None, [-1.0], [1.0])
 
 
 @pytest.mark.parametrize(

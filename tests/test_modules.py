@@ -168,7 +168,7 @@ def test_bad_configuration_errors():
 
 @pytest.mark.parametrize("mode", ["input", "heads", "none"])
 def test_folded_dynamics_equals_the_model(mode):
-    from torchrl_domino.modules.folded_dynamics import FoldedDynamics
+    from torchrl_domino.planners.folded_dynamics import FoldedDynamics
 
     torch.manual_seed(0)
     dynamics = ContextualDynamics(OBS, ACT, context_size=20 if mode != "none" else 0, context_mode=mode)

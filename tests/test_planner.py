@@ -1,4 +1,4 @@
-"""CEMPlanner: reaches a goal on a known model, beats random actions, bounds, warm start, heads,
+"""ContextCEMPlanner: reaches a goal on a known model, beats random actions, bounds, warm start, heads,
 batching, and running as a Collector policy on a domino env."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino.modules import ContextualDynamics
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner, cem_optimize, model_step, pick_heads, predicted_returns
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 from torchrl_domino.transitions import transitions
 
@@ -43,9 +43,9 @@ def distance_reward(obs, action, next_obs):
     return -(next_obs - GOAL).norm(dim=-1)
 
 
-def make_planner(model=None, **kwargs) -> CEMPlanner:
+def make_planner(model=None, **kwargs) -> ContextCEMPlanner:
     defaults = {"horizon": 10, "population": 100, "num_elites": 20, "iterations": 4}
-    return CEMPlanner(
+    return ContextCEMPlanner(
         model or PointMass(),
         distance_reward,
         action_low=-torch.ones(DIM),
@@ -93,7 +93,7 @@ def test_reaches_the_goal_and_beats_random_actions():
 
 
 def test_actions_stay_inside_the_bounds():
-    planner = CEMPlanner(
+    planner = ContextCEMPlanner(
         PointMass(),
         lambda o, a, n: n.sum(-1) * 100,
         torch.tensor([-0.3, 0.0]),
@@ -154,10 +154,9 @@ def test_batched_call_equals_separate_calls_with_the_same_noise(monkeypatch):
 def test_done_fn_stops_reward_after_termination():
     planner = make_planner(done_fn=lambda next_obs: next_obs[..., 0] > 0.05)
     actions = torch.ones(1, 1, planner.horizon, DIM)
-    step_fn = planner._step_fn(None, None, batch=1)
-    with_done = planner._returns(torch.zeros(1, DIM), step_fn, actions)
-    planner.done_fn = None
-    without = planner._returns(torch.zeros(1, DIM), step_fn, actions)
+    step_fn = model_step(planner.dynamics, None, None, batch=1)
+    with_done = predicted_returns(torch.zeros(1, DIM), step_fn, actions, distance_reward, planner.done_fn)
+    without = predicted_returns(torch.zeros(1, DIM), step_fn, actions, distance_reward)
     assert with_done > without  # the (negative) rewards after the predicted termination are dropped
 
 
@@ -165,7 +164,7 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="num_elites=300"):
         make_planner(num_elites=300, population=200)
     with pytest.raises(ValueError, match="low < high"):
-        CEMPlanner(PointMass(), distance_reward, torch.ones(2), torch.zeros(2))
+        ContextCEMPlanner(PointMass(), distance_reward, torch.ones(2), torch.zeros(2))
 
 
 def test_runs_as_a_collector_policy_on_a_domino_env():
@@ -174,7 +173,7 @@ def test_runs_as_a_collector_policy_on_a_domino_env():
         Compose(ConfounderSampler(split="test"), DoubleToFloat(), HistoryStack(history_len=10)),
     )
     dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=3)
-    planner = CEMPlanner(
+    planner = ContextCEMPlanner(
         dynamics,
         env.transform[0].reward_fn,  # ConfounderSampler's public accessor
         env.action_spec.space.low,
@@ -207,7 +206,7 @@ def test_bfloat16_planning_matches_float32_predicted_return(monkeypatch):
     torch.nn.init.trunc_normal_(noise, a=-2.0, b=2.0, generator=torch.Generator().manual_seed(1))
     plans = {}
     for dtype in (None, torch.bfloat16):
-        planner = CEMPlanner(
+        planner = ContextCEMPlanner(
             dynamics,
             reward,
             -torch.ones(2),
@@ -221,9 +220,9 @@ def test_bfloat16_planning_matches_float32_predicted_return(monkeypatch):
         )
         monkeypatch.setattr(planner, "_sample_noise", lambda shape, like: noise)
         plans[dtype] = planner.plan(obs, context, None, torch.zeros(4, 10, 2))
-    planner.compute_dtype = None  # score both plans with the float32 model
-    step_fn = planner._step_fn(context, None, batch=4)
-    returns = {k: planner._returns(obs, step_fn, plan[:, None]) for k, plan in plans.items()}
+    # score both plans with the float32 model
+    step_fn = model_step(dynamics, context, None, batch=4)
+    returns = {k: predicted_returns(obs, step_fn, plan[:, None], reward) for k, plan in plans.items()}
     relative = (returns[torch.bfloat16] - returns[None]).abs() / returns[None].abs()
     assert (relative < 0.05).all()
 
@@ -237,7 +236,7 @@ def test_truncated_normal_noise():
 
 def test_ensemble_particles_follow_the_members():
     dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=2, ensemble_size=4)
-    planner = CEMPlanner(
+    planner = ContextCEMPlanner(
         dynamics,
         lambda o, a, n: -(n**2).sum(-1),
         -torch.ones(1),
@@ -250,9 +249,110 @@ def test_ensemble_particles_follow_the_members():
     )
     assert planner.num_particles == 20  # trajectory sampling through the ensemble by default
     delta = torch.arange(4.0).view(1, 1, 1, 4, 1, 1).expand(2, 3, 20, 4, 2, 3)  # member m predicts m
-    picked = planner._pick(delta, heads=torch.tensor([0, 1]))
+    picked = pick_heads(delta, torch.tensor([0, 1]).view(-1, 1, 1), by_particle=True)
     assert torch.equal(picked[0, 0, :, 0], torch.arange(20.0) % 4)  # particle r follows member r mod E
     td = state_td(torch.zeros(2, 3))
     td["history"] = torch.zeros(2, H, 7)
     action = planner(td)["action"]
     assert action.shape == (2, 1) and (action.abs() <= 1).all()
+
+
+def test_cem_optimize_is_model_free():
+    target = torch.tensor([0.5, -0.25])
+
+    def objective(candidates):  # [B, P, T, a] -> [B, P]
+        return -(candidates - target).pow(2).sum((-1, -2))
+
+    mean = cem_optimize(
+        objective,
+        torch.zeros(2, 3, DIM),
+        0.25,
+        -torch.ones(DIM),
+        torch.ones(DIM),
+        population=200,
+        num_elites=20,
+        iterations=6,
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert (mean - target).abs().max() < 0.05
+
+
+def test_deprecated_alias_warns():
+    from torchrl_domino.planners import CEMPlanner
+
+    with pytest.warns(DeprecationWarning, match="ContextCEMPlanner"):
+        planner = CEMPlanner(PointMass(), distance_reward, -torch.ones(DIM), torch.ones(DIM))
+    assert isinstance(planner, ContextCEMPlanner)
+
+
+def test_context_is_declared_when_read_from_the_tensordict():
+    dynamics = ContextualDynamics(3, 2, context_size=4, context_mode="input", num_heads=2)
+    planner = ContextCEMPlanner(dynamics, distance_reward, -torch.ones(2), torch.ones(2))
+    assert "context" in planner.in_keys
+    assert "context" not in make_planner().in_keys  # a model without a context
+
+
+# Actions of the planner before it was split into optimiser, rollout and policy (same model, same seed):
+# the split must draw the same random numbers in the same order.
+RECORDED = {
+    "folded": [
+        [
+            [-0.036396343261003494, 0.03930473327636719],
+            [0.14925983548164368, 0.01282893493771553],
+            [0.47408297657966614, -0.5611993074417114],
+        ],
+        [
+            [-0.20412597060203552, 0.18410269916057587],
+            [-0.20411664247512817, 0.044957853853702545],
+            [0.7072901129722595, -0.3105504810810089],
+        ],
+    ],
+    "ensemble": [
+        [
+            [-0.05106785520911217, 0.05636398494243622],
+            [-0.5579132437705994, 0.34581509232521057],
+            [0.43980804085731506, 0.21912328898906708],
+        ],
+        [
+            [-0.18714280426502228, 0.3304785490036011],
+            [-0.2968722879886627, 0.571506142616272],
+            [0.20945101976394653, -0.04970569908618927],
+        ],
+    ],
+}
+
+
+@pytest.mark.parametrize("case", ["folded", "ensemble"])
+def test_actions_are_bit_identical_to_the_unsplit_planner(case):
+    torch.manual_seed(0)
+    folded = ContextualDynamics(3, 2, context_size=4, context_mode="input", num_heads=3)
+    folded.fit_normalizers(torch.randn(200, 3), torch.rand(200, 2) * 2 - 1, torch.randn(200, 3))
+    ensemble = ContextualDynamics(3, 2, context_size=4, context_mode="heads", num_heads=2, ensemble_size=3)
+    models = {
+        "folded": (folded, {}),
+        "ensemble": (ensemble, {"num_particles": 4, "done_fn": lambda n: n[..., 0] > 1.0}),
+    }
+    model, extra = models[case]
+    planner = ContextCEMPlanner(
+        model,
+        lambda o, a, n: -(n**2).sum(-1) - 0.1 * (a**2).sum(-1),
+        -torch.ones(2),
+        torch.ones(2),
+        horizon=5,
+        population=16,
+        num_elites=4,
+        iterations=3,
+        generator=torch.Generator().manual_seed(7),
+        **extra,
+    )
+    g = torch.Generator().manual_seed(1)
+    obs, history = torch.randn(3, 3, generator=g), torch.randn(3, 4, 8, generator=g)
+    mask = torch.tensor([[True] * 4, [False, False, True, True], [False] * 4])
+    context = torch.randn(3, 2, 2, generator=g)
+    actions = []
+    for _ in range(2):  # the second call starts from the first one's warm start
+        td = TensorDict(
+            {"observation": obs, "history": history, "history_mask": mask, "context": context}, [3]
+        )
+        actions.append(planner(td)["action"])
+    assert torch.equal(torch.stack(actions), torch.tensor(RECORDED[case]))

@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +36,8 @@ import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.types import RunMode
-from hydra.utils import get_class, instantiate
-from omegaconf import DictConfig, OmegaConf
+from hydra.utils import get_class
+from omegaconf import DictConfig
 
 from torchrl_domino.training.checkpoint import CheckpointError, check_readable, checkpoint_path
 from torchrl_domino.training.config_checks import (
@@ -50,25 +50,18 @@ from torchrl_domino.training.config_checks import (
     encoder_run_overrides,
 )
 from torchrl_domino.training.context_updater import NonFiniteLossError
-from torchrl_domino.training.encoder_sources import (
-    build_context_model_from_config,
-    freeze,
-    load_encoder_from_run,
-)
-from torchrl_domino.training.model_based import ModelBasedTrainer
-from torchrl_domino.training.ppo import PPOTrainer
+from torchrl_domino.training.encoder_sources import encoder_source
 from torchrl_domino.training.provenance import source_commit
 from torchrl_domino.training.report import format_table
 from torchrl_domino.training.run_dir import (
     HYDRA_FILES,
-    WANDB_RUN_ID_FILE,
     RunDirError,
     check_not_in_use,
     claim_run_dir,
     explicit_run_dir,
     lock_run_dir,
 )
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.trainer import Trainer
 
 log = logging.getLogger("torchrl_domino")
 MULTIRUN_FLAGS = ("-m", "--multirun")
@@ -100,96 +93,18 @@ def _unwrap(error: BaseException) -> BaseException:
     return error
 
 
-def build_logger(cfg: DictConfig, run_dir: Path) -> RunLogger:
-    """The ``logger`` of ``cfg``; a resumed run's wandb id is reused so ``wandb sync`` merges the two."""
-    id_file = run_dir / WANDB_RUN_ID_FILE
-    logger = instantiate(cfg.logger)(
-        run_dir=run_dir,
-        exp_name=run_dir.name,
-        run_id=id_file.read_text().strip() if id_file.is_file() else None,
-        config=OmegaConf.to_container(cfg, resolve=True),
-    )
-    if logger.wandb_run_id is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        id_file.write_text(logger.wandb_run_id)
-    return logger
-
-
-def _encoder_source(cfg: DictConfig) -> str:
-    return cfg.encoder.get("source", "pretrain") if "_target_" not in cfg.encoder else "pretrain"
-
-
-def build_model_based(cfg: DictConfig, run_dir: Path, resuming: bool) -> ModelBasedTrainer:
-    """Algorithm 1: the loss preset's model, the planner and the env, in a ``ModelBasedTrainer``."""
-    if _encoder_source(cfg) != "pretrain":
-        raise ValueError(f"encoder source {_encoder_source(cfg)!r} works with algo=ppo only; use encoder=mlp")
-    env_factory = instantiate(cfg.env)
-    model = build_context_model_from_config(cfg, env_factory.info())
-    return instantiate(cfg.algo, _convert_="all")(
-        model,
-        instantiate(cfg.planner),
-        env_factory,
-        build_logger(cfg, run_dir),
-        run_dir,
-        seed=cfg.seed,
-        progress=cfg.progress,
-    )
-
-
-def build_ppo(cfg: DictConfig, run_dir: Path, resuming: bool) -> PPOTrainer:
-    """Algorithm 2: a frozen encoder (from a run, pre-trained here, or none) and PPO over the env."""
-    env_factory = instantiate(cfg.env)
-    info = env_factory.info()
-    source = _encoder_source(cfg)
-    encoder, encoder_info = None, {"source": "none"}
-    if source == "run":
-        encoder, encoder_info = load_encoder_from_run(cfg.encoder.run_dir, info)
-    elif source == "pretrain":
-        model = build_context_model_from_config(cfg, info)
-        if model.context_encoder is None:
-            raise ValueError(
-                f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO"
-            )
-        if not resuming:  # a resumed run loads the pre-trained encoder from its checkpoint
-            instantiate(cfg.pretrain)(model, env_factory, seed=cfg.seed, progress=cfg.progress)
-        encoder, encoder_info = (
-            freeze(model.context_encoder),
-            {"source": "pretrain", "preset": model.preset.name},
-        )
-    elif source != "none":
-        raise ValueError(
-            f"encoder.source={source!r} is not allowed; choose one of run, none (or encoder=mlp)"
-        )
-    return instantiate(cfg.algo, _convert_="all")(
-        encoder,
-        env_factory,
-        build_logger(cfg, run_dir),
-        run_dir,
-        encoder_info,
-        seed=cfg.seed,
-        progress=cfg.progress,
-    )
-
-
-BUILDERS: dict[type, Callable[[DictConfig, Path, bool], Any]] = {
-    ModelBasedTrainer: build_model_based,
-    PPOTrainer: build_ppo,
-}
-
-
-def build_trainer(cfg: DictConfig, run_dir: Path, resuming: bool = False):
-    """Instantiates every component of ``cfg`` (each from its ``_target_``) into a trainer."""
+def build_trainer(cfg: DictConfig, run_dir: Path, resuming: bool = False) -> Trainer:
+    """The trainer ``algo._target_`` names, built from ``cfg`` by its :meth:`Trainer.from_config`."""
     trainer_class = get_class(cfg.algo._target_)
-    for base, builder in BUILDERS.items():
-        if issubclass(trainer_class, base):
-            return builder(cfg, run_dir, resuming)
-    raise ValueError(
-        f"algo._target_={cfg.algo._target_} is not a subclass of {', '.join(b.__name__ for b in BUILDERS)}"
-    )
+    if not (isinstance(trainer_class, type) and issubclass(trainer_class, Trainer)):
+        raise ValueError(
+            f"algo._target_={cfg.algo._target_} is not a torchrl_domino.training.Trainer subclass"
+        )
+    return trainer_class.from_config(cfg, run_dir, resuming)
 
 
 def _encoder_label(cfg: DictConfig, choices) -> str:
-    source = _encoder_source(cfg)
+    source = encoder_source(cfg)
     return {"none": "none", "run": "run-encoder"}.get(source, choices["loss"])
 
 
@@ -270,10 +185,8 @@ def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
         "seed": cfg.seed,
         "overrides": list(HydraConfig.get().overrides.task),
         "commit": source_commit(),
-        **trainer.counters.__dict__,
+        **trainer.summary(),
     }
-    if hasattr(trainer, "buffer"):
-        summary["buffer_size"] = len(trainer.buffer)
     (run_dir / "results.json").write_text(json.dumps(summary, indent=1))
     (run_dir / "table.txt").write_text(table + "\n")
     if trainer.logger is not None:

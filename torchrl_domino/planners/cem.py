@@ -5,16 +5,18 @@ from a truncated normal, rolled out through ``f_ϕ`` under the context ``c = g_�
 env's ``reward_fn``, and the sampling distribution is refitted to the elites (CEM). The action is the
 first step of the final *mean*; the rest of the mean warm-starts the next call.
 
+The parts, as mbrl-lib splits ``CEMOptimizer``, ``TrajectoryOptimizer`` and the agent: the CEM itself
+(:func:`~torchrl_domino.planners.optimizer.cem_optimize`, no model), the model rollout with the head
+choice (:mod:`~torchrl_domino.planners.rollout`, shared with evaluation), and this policy module, which
+holds the per-env warm start and calls the two. It is named ``ContextCEMPlanner`` (plans under the
+inferred context) so that it does not shadow ``torchrl.modules.CEMPlanner``.
+
 Why not ``torchrl.modules.CEMPlanner``: it restarts from mean 0 / std 1 on every call (no warm start, no
 momentum, no truncated sampling, no minimum std), steps through ``EnvBase.step`` in Python for every
 horizon step and iteration, ignores terminations, and knows nothing of contexts, heads or particles.
 """
 
 from __future__ import annotations
-
-import contextlib
-import math
-from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -25,24 +27,17 @@ from torch import Tensor
 from torchrl_domino import keys
 from torchrl_domino._checks import as_compute_dtype, check_positive_ints
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
-from torchrl_domino.modules.folded_dynamics import FoldedDynamics
-from torchrl_domino.transitions import split_transitions
-
-RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
-DoneFn = Callable[[Tensor], Tensor]
-
-
-class _FoldedStep:
-    """``(state, action) [B, P, R, ·] -> [B, P, R, o]`` through a :class:`FoldedDynamics`."""
-
-    def __init__(self, folded: FoldedDynamics) -> None:
-        self.folded = folded
-
-    def __call__(self, state: Tensor, action: Tensor) -> Tensor:
-        return self.folded(state.flatten(1, 2), action.flatten(1, 2)).view_as(state)
+from torchrl_domino.planners.optimizer import cem_optimize, truncated_normal
+from torchrl_domino.planners.rollout import (
+    DoneFn,
+    RewardFn,
+    model_step,
+    rollout_objective,
+    select_heads,
+)
 
 
-class CEMPlanner(TensorDictModuleBase):
+class ContextCEMPlanner(TensorDictModuleBase):
     """CEM model-predictive control through a :class:`ContextualDynamics`, as a TorchRL policy.
 
     Reads ``observation`` ``[*B, o]``, ``history`` ``[*B, H, D]`` and ``history_mask`` ``[*B, H]`` (and
@@ -136,6 +131,12 @@ class CEMPlanner(TensorDictModuleBase):
         self.observation_key, self.history_key, self.mask_key = observation_key, history_key, mask_key
         self.context_key, self.action_key = context_key, action_key
         self.in_keys = [observation_key, history_key, mask_key]
+        # Without an encoder a contextual model's ``context`` comes from the tensordict: declare it.
+        if (
+            context_encoder is None
+            and getattr(getattr(dynamics, "module", None), "context_mode", "none") != "none"
+        ):
+            self.in_keys.append(context_key)
         self.out_keys = [action_key]
         self._plan_mean: Tensor | None = None
 
@@ -155,135 +156,50 @@ class CEMPlanner(TensorDictModuleBase):
         middle = ((self.action_low + self.action_high) / 2).expand(mean.shape[0], 1, -1)
         self._plan_mean = torch.cat([mean[:, 1:], middle], dim=1).detach()
 
-    # -- the model ---------------------------------------------------------------------------------
-    def _delta(self, state: Tensor, action: Tensor, context: Tensor | None) -> tuple[Tensor, Tensor]:
-        return self.dynamics.predict_delta(state, action, context)
-
-    @torch.no_grad()
+    # -- the model and the optimiser ---------------------------------------------------------------
     def select_heads(self, history: Tensor, mask: Tensor, context: Tensor | None) -> Tensor:
-        """Per env, the head with the lowest squared error of its predicted ``s' − s`` over the last
-        ``adaptive_window`` valid transitions of ``history`` (Appendix D.4); a random head where there
-        is no valid transition. ``history`` ``[B, H, 2·o + a]``, ``mask`` ``[B, H]`` -> ``[B]`` (long)."""
-        window = self.adaptive_window or history.shape[-2]
-        history, mask = history[:, -window:], mask[:, -window:]
-        state, action, delta = split_transitions(history, act_dim=self.action_low.shape[0])
-        if context is not None:
-            context = context.unsqueeze(1)
-        predicted, _ = self._delta(state, action, context)  # [B, W, E, K, o]
-        error = (predicted - delta[..., None, None, :]).pow(2).sum(-1).mean(-2)  # [B, W, K]
-        error = (error * mask[..., None]).sum(1)  # [B, K]
-        best = error.argmin(-1)
-        random = torch.randint(
-            error.shape[-1], best.shape, generator=self.generator, device=self._generator_device(best)
-        ).to(best.device)
-        return torch.where(mask.any(-1), best, random)
+        """:func:`~torchrl_domino.planners.rollout.select_heads` with this planner's model, window and
+        generator: ``history`` ``[B, H, 2·o + a]``, ``mask`` ``[B, H]`` -> ``[B]`` (long). Evaluation
+        scores predictions with this same choice."""
+        return select_heads(
+            self.dynamics,
+            history,
+            mask,
+            context,
+            act_dim=self.action_low.shape[0],
+            window=self.adaptive_window,
+            generator=self.generator,
+        )
 
-    def _generator_device(self, like: Tensor) -> torch.device:
-        return self.generator.device if self.generator is not None else like.device
-
-    def _pick(self, delta: Tensor, heads: Tensor | None) -> Tensor:
-        """``[B, P, R, E, K, o]`` -> ``[B, P, R, o]``: particle r's member, the env's head."""
-        num_members = delta.shape[-3]
-        if num_members == 1:
-            delta = delta.squeeze(-3)
-        else:
-            member = torch.arange(self.num_particles, device=delta.device) % num_members
-            index = member.view(1, 1, -1, 1, 1, 1).expand(*delta.shape[:3], 1, *delta.shape[-2:])
-            delta = delta.gather(-3, index).squeeze(-3)
-        if heads is None:
-            return delta.mean(-2)
-        index = heads.view(-1, 1, 1, 1, 1).expand(*delta.shape[:3], 1, delta.shape[-1])
-        return delta.gather(-2, index).squeeze(-2)
-
-    def _step_fn(
-        self, context: Tensor | None, heads: Tensor | None, batch: int
-    ) -> Callable[[Tensor, Tensor], Tensor]:
-        """The one-step model for this call: ``(state, action) [B, P, R, ·] -> s' − s [B, P, R, o]``.
-
-        A single-member ``ContextualDynamics`` with one deterministic particle gets the folded fast path
-        (:class:`FoldedDynamics`: normalisers, context and head choice folded into the weights, and
-        ``compute_dtype`` matmuls); anything else (ensembles, sampled particles, stand-in models) runs
-        through ``predict_delta``.
-        """
-        if (
-            isinstance(self.dynamics, ContextualDynamics)
-            and self.dynamics.ensemble_size == 1
-            and self.num_particles == 1
-        ):
-            return _FoldedStep(
-                FoldedDynamics(self.dynamics, context, heads, batch, self.compute_dtype or torch.float32)
-            )
-        if context is not None:
-            context = context[:, None, None]  # [B, 1, 1, N, m], broadcast by the model
-
-        def generic(state: Tensor, action: Tensor) -> Tensor:
-            mean, var = self._delta(state, action, context)
-            delta = self._pick(mean, heads)
-            if self.num_particles > 1:  # trajectory sampling: each particle samples its Gaussian
-                noise = torch.randn(
-                    delta.shape, generator=self.generator, device=self._generator_device(delta)
-                )
-                delta = delta + self._pick(var, heads).sqrt() * noise.to(delta.device, delta.dtype)
-            return delta
-
-        return generic
-
-    def _returns(self, obs: Tensor, step_fn: Callable[[Tensor, Tensor], Tensor], actions: Tensor) -> Tensor:
-        """Mean return over particles of each candidate: ``actions [B, P, T, a] -> [B, P]``."""
-        batch, population = actions.shape[:2]
-        particles = self.num_particles
-        state = obs[:, None, None, :].expand(batch, population, particles, obs.shape[-1])
-        total = state.new_zeros(batch, population, particles)
-        alive = torch.ones_like(total, dtype=torch.bool)
-        for t in range(actions.shape[2]):
-            action = actions[:, :, None, t].expand(batch, population, particles, actions.shape[-1])
-            next_state = state + step_fn(state, action)
-            reward = self.reward_fn(state, action, next_state)
-            total = total + (reward * alive if self.done_fn is not None else reward)
-            if self.done_fn is not None:
-                alive = alive & ~self.done_fn(next_state)
-            state = next_state
-        return total.mean(-1)
-
-    # -- CEM ----------------------------------------------------------------------------------------
     def _sample_noise(self, shape: torch.Size, like: Tensor) -> Tensor:
-        """Standard normal truncated to [−2, 2] (so samples stay within 2σ of the mean).
-
-        Inverse-CDF sampling: ``z = √2·erfinv(u)`` with ``u`` uniform on ``[erf(−√2), erf(√2)]``. It is
-        exact and one pass; ``torch.nn.init.trunc_normal_`` costs several times more here (about a
-        fifth of a planning call).
-        """
-        bound = math.erf(2.0 / math.sqrt(2.0))
-        uniform = torch.rand(shape, device=self._generator_device(like), generator=self.generator)
-        noise = uniform.mul_(2 * bound).sub_(bound).erfinv_().mul_(math.sqrt(2.0))
-        return noise.to(like.device)
+        return truncated_normal(shape, like, self.generator)
 
     def plan(self, obs: Tensor, context: Tensor | None, heads: Tensor | None, mean: Tensor) -> Tensor:
         """Runs the CEM iterations from ``mean [B, T, a]``; returns the final mean ``[B, T, a]``."""
-        low, high = self.action_low, self.action_high
-        var = torch.full_like(mean, self.init_var)
-        batch = mean.shape[0]
-        step_fn = self._step_fn(context, heads, batch)
-        # The folded fast path casts its own weights; only the generic path needs autocast.
-        autocast = (
-            torch.autocast(obs.device.type, dtype=self.compute_dtype)
-            if self.compute_dtype is not None and not isinstance(step_fn, _FoldedStep)
-            else contextlib.nullcontext()
+        step_fn = model_step(
+            self.dynamics,
+            context,
+            heads,
+            mean.shape[0],
+            self.num_particles,
+            self.compute_dtype,
+            self.generator,
         )
-        for _ in range(self.iterations):
-            # Cap the variance so that mean ± 2σ stays inside the bounds.
-            room = torch.minimum(mean - low, high - mean).clamp_min(0) / 2
-            std = torch.minimum(var, room.pow(2)).sqrt()
-            noise = self._sample_noise(torch.Size((batch, self.population, *mean.shape[1:])), mean)
-            candidates = (mean[:, None] + std[:, None] * noise).clamp(low, high)
-            with autocast:
-                returns = self._returns(obs, step_fn, candidates).float()
-            elite_index = returns.topk(self.num_elites, dim=1).indices  # [B, num_elites]
-            elites = candidates.gather(1, elite_index[..., None, None].expand(-1, -1, *mean.shape[1:]))
-            alpha = self.momentum
-            mean = alpha * mean + (1 - alpha) * elites.mean(1)
-            var = alpha * var + (1 - alpha) * elites.var(1, correction=0)
-        return mean
+        objective = rollout_objective(
+            obs, step_fn, self.reward_fn, self.done_fn, self.num_particles, self.compute_dtype
+        )
+        return cem_optimize(
+            objective,
+            mean,
+            self.init_var,
+            self.action_low,
+            self.action_high,
+            population=self.population,
+            num_elites=self.num_elites,
+            iterations=self.iterations,
+            momentum=self.momentum,
+            sample_noise=self._sample_noise,
+        )
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -10,6 +10,7 @@ from torchrl_domino.training.normalizers import fit_normalizers
 from torchrl_domino.training.ppo import PPOTrainer
 from torchrl_domino.training.report import format_table, summarize
 from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.trainer import Trainer
 
 __all__ = [
     "CheckpointError",
@@ -21,6 +22,7 @@ __all__ = [
     "PPOTrainer",
     "RunLogger",
     "SettingResult",
+    "Trainer",
     "checkpoint_path",
     "evaluate_settings",
     "fit_normalizers",

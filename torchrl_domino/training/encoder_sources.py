@@ -31,6 +31,12 @@ from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
 from torchrl_domino.training.normalizers import fit_normalizers
 
 
+def encoder_source(cfg: DictConfig) -> str:
+    """Where a recipe's context encoder comes from: ``pretrain`` (trained here: every model-based
+    recipe, and PPO's pre-training), ``run`` (a finished model-based run's) or ``none``."""
+    return cfg.encoder.get("source", "pretrain") if "_target_" not in cfg.encoder else "pretrain"
+
+
 def build_context_model_from_config(cfg: DictConfig, info: EnvInfo) -> ContextModel:
     """The ``loss`` preset with the ``encoder`` and ``dynamics`` of ``cfg``, sized for ``info``'s env."""
     return instantiate(cfg.loss)(

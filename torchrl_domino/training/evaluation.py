@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from torchrl_domino import keys
 from torchrl_domino.modules import ContextEncoder, encode_context
+from torchrl_domino.planners.rollout import pick_heads
 
 HeadSelector = Callable[[Tensor, Tensor, Tensor | None], Tensor]
 
@@ -43,15 +44,6 @@ def first_episode_mask(done: Tensor) -> Tensor:
     """``[B, T]`` bool: the steps up to and including each env's first ``done`` (``done`` is ``[B, T]``)."""
     done = done.long()
     return (done.cumsum(-1) - done) == 0
-
-
-def _pick_heads(delta: Tensor, heads: Tensor | None) -> Tensor:
-    """``[*, E, K, o]`` -> ``[*, o]``: the members' mean, then the chosen head (or the heads' mean)."""
-    delta = delta.mean(-3)
-    if heads is None:
-        return delta.mean(-2)
-    index = heads.reshape(*heads.shape, 1, 1).expand(*delta.shape[:-2], 1, delta.shape[-1])
-    return delta.gather(-2, index).squeeze(-2)
 
 
 @torch.no_grad()
@@ -81,7 +73,7 @@ def prediction_errors(
 
     def step(state: Tensor, act: Tensor, ctx: Tensor | None, head: Tensor | None) -> Tensor:
         delta, _ = dynamics.predict_delta(state, act, ctx)
-        return state + _pick_heads(delta, head)
+        return state + pick_heads(delta, head)  # the members' mean, the chosen head
 
     one_step = (step(obs, action, context, heads) - next_obs).pow(2).mean(-1)  # [B, T]
     one_step = (one_step * valid).sum(-1) / valid.sum(-1).clamp_min(1)

@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
@@ -35,9 +37,8 @@ from torchrl_domino import keys
 from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data import ContextBatchSampler, positive_other_episode
 from torchrl_domino.objectives import ContextModel
-from torchrl_domino.planners import CEMPlanner
+from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.training.checkpoint import (
-    load_checkpoint,
     restore_rng_states,
     rng_states,
     save_checkpoint,
@@ -48,12 +49,14 @@ from torchrl_domino.training.collection import (
     schedule_collection,
 )
 from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
-from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings, require_reward_fn
+from torchrl_domino.training.encoder_sources import build_context_model_from_config, encoder_source
+from torchrl_domino.training.envs import DominoEnvFactory, require_reward_fn
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
 from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.normalizers import fit_normalizers
 from torchrl_domino.training.report import summarize
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.run_logger import RunLogger, logger_from_config
+from torchrl_domino.training.trainer import Trainer
 
 
 @dataclass
@@ -100,7 +103,7 @@ def _check_budget(
         )
 
 
-class ModelBasedTrainer:
+class ModelBasedTrainer(Trainer):
     """Runs Algorithm 1 for ``iterations`` iterations; every argument after ``*`` is a recipe value.
 
     Args:
@@ -138,10 +141,12 @@ class ModelBasedTrainer:
         progress: show tqdm bars.
     """
 
+    kind = "model_based"
+
     def __init__(
         self,
         context_model: ContextModel,
-        planner_factory: Callable[..., CEMPlanner],
+        planner_factory: Callable[..., ContextCEMPlanner],
         env_factory: DominoEnvFactory,
         logger: RunLogger | None,
         run_dir: str | Path,
@@ -165,7 +170,8 @@ class ModelBasedTrainer:
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
-        info = env_factory.info()
+        super().__init__(env_factory, logger, run_dir, seed, progress)
+        info = self.info
         require_reward_fn(info)  # the planner scores imagined transitions with the env's exact reward
         contrastive = context_model.loss.infonce_loss is not None  # only InfoNCE needs negatives
         _check_budget(
@@ -184,10 +190,6 @@ class ModelBasedTrainer:
             },
         )
         self.model = context_model
-        self.env_factory = env_factory
-        self.logger = logger
-        self.run_dir = Path(run_dir)
-        self.seed = seed
         self.iterations = iterations
         self.trajectories_per_iteration = trajectories_per_iteration
         self.epochs = epochs
@@ -196,10 +198,8 @@ class ModelBasedTrainer:
         self.episodes_per_setting = episodes_per_setting
         self.prediction_horizon = prediction_horizon
         self.collect_chunk = min(collect_chunk, env_factory.episode_len)
-        self.progress = progress
         self.counters = RunCounters()
 
-        self.info = info
         self.planner_generator = torch.Generator().manual_seed(seed + 1)
         self.sampler_generator = torch.Generator().manual_seed(seed + 2)
         self.planner = planner_factory(
@@ -227,18 +227,31 @@ class ModelBasedTrainer:
             min_history=min_history,
         )
         self.updater = ContextModelUpdater(context_model, lr, compute_dtype)
-        space = info.confounder_space
-        final = {
-            "train": evaluation_settings(space, "train", eval_train_settings),
-            "test": evaluation_settings(space, "test", eval_test_settings),
-        }
-        interim = {
-            split: final[split] if count is None else evaluation_settings(space, split, count)
-            for split, count in (("train", interim_eval_train_settings), ("test", interim_eval_test_settings))
-        }
+        final = self.settings(eval_train_settings, eval_test_settings)
+        interim = self.settings(interim_eval_train_settings, interim_eval_test_settings)
+        for split, count in (("train", interim_eval_train_settings), ("test", interim_eval_test_settings)):
+            if count is None:  # as many as the last
+                interim[split] = final[split]
         self._eval_settings = {"final": final, "interim": interim}
-        self._collection_env: EnvBase | None = None
-        self._evaluation_envs: dict[str, EnvBase] = {}
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> ModelBasedTrainer:
+        """Algorithm 1: the loss preset's model, the planner and the env of ``cfg``."""
+        if encoder_source(cfg) != "pretrain":
+            raise ValueError(
+                f"encoder source {encoder_source(cfg)!r} works with algo=ppo only; use encoder=mlp"
+            )
+        env_factory = instantiate(cfg.env)
+        model = build_context_model_from_config(cfg, env_factory.info())
+        return instantiate(cfg.algo, _convert_="all")(
+            model,
+            instantiate(cfg.planner),
+            env_factory,
+            logger_from_config(cfg, run_dir),
+            run_dir,
+            seed=cfg.seed,
+            progress=cfg.progress,
+        )
 
     # -- state ---------------------------------------------------------------------------------------
     def _modules(self) -> dict[str, torch.nn.Module]:
@@ -251,7 +264,7 @@ class ModelBasedTrainer:
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            "kind": "model_based",
+            "kind": self.kind,
             "env_id": self.info.env_id,
             "preset": self.model.preset.name,
             "modules": {name: m.state_dict() for name, m in self._modules().items()},
@@ -275,14 +288,15 @@ class ModelBasedTrainer:
         self.counters = RunCounters(**state["counters"])
         restore_rng_states(state["rng"], self.planner_generator, self.sampler_generator)
 
+    def identity(self) -> dict[str, Any]:
+        return {**super().identity(), "preset": self.model.preset.name}
+
     def resume(self) -> None:
         """Continues from ``run_dir``'s last checkpoint."""
-        state = load_checkpoint(self.run_dir)
-        expected = {"kind": "model_based", "env_id": self.info.env_id, "preset": self.model.preset.name}
-        found = {k: state.get(k) for k in expected}
-        if found != expected:
-            raise ValueError(f"checkpoint in {self.run_dir} is from a {found} run; this run is {expected}")
-        self.load_state_dict(state)
+        self.load_state_dict(self.load_own_checkpoint())
+
+    def summary(self) -> dict[str, Any]:
+        return {**super().summary(), "buffer_size": len(self.buffer)}
 
     # -- the loop ------------------------------------------------------------------------------------
     def train(self) -> list[SettingResult]:
@@ -400,21 +414,13 @@ class ModelBasedTrainer:
         return self.seed * 100_003 + iteration * 7919
 
     def _collection_env_built(self) -> EnvBase:
-        if self._collection_env is None:
-            self._collection_env = self.env_factory.planning_env(self.trajectories_per_iteration, "train")
-        return self._collection_env
+        return self.cached_env(
+            "collection", lambda: self.env_factory.planning_env(self.trajectories_per_iteration, "train")
+        )
 
     def _evaluation_env_built(self, which: str) -> EnvBase:
-        if which not in self._evaluation_envs:
-            settings = self._eval_settings[which]
-            self._evaluation_envs[which] = self.env_factory.evaluation_env(
-                settings["train"] + settings["test"]
-            )
-        return self._evaluation_envs[which]
-
-    def close(self) -> None:
-        for env in (self._collection_env, *self._evaluation_envs.values()):
-            if env is not None and not env.is_closed:
-                env.close()
-        self._collection_env = None
-        self._evaluation_envs = {}
+        settings = self._eval_settings[which]
+        return self.cached_env(
+            f"evaluation/{which}",
+            lambda: self.env_factory.evaluation_env(settings["train"] + settings["test"]),
+        )

@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
@@ -31,17 +33,23 @@ from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules import ContextEncoder, context_shape, make_actor, make_critic, transition_dim
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.checkpoint import (
-    load_checkpoint,
     restore_rng_states,
     rng_states,
     save_checkpoint,
 )
 from torchrl_domino.training.context_updater import NonFiniteLossError
-from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
+from torchrl_domino.training.encoder_sources import (
+    build_context_model_from_config,
+    encoder_source,
+    freeze,
+    load_encoder_from_run,
+)
+from torchrl_domino.training.envs import DominoEnvFactory
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
 from torchrl_domino.training.logged_history import log_pending
 from torchrl_domino.training.report import summarize
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.run_logger import RunLogger, logger_from_config
+from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import ContextTransform
 
 PPO_LOSSES = ("klpen", "clip")
@@ -70,7 +78,7 @@ class PPOCounters:
     history: list[dict[str, Any]] = field(default_factory=list)  # one entry per evaluation
 
 
-class PPOTrainer:
+class PPOTrainer(Trainer):
     """PPO on π(a | s, c) with a frozen encoder (or none: plain PPO).
 
     Args:
@@ -93,6 +101,8 @@ class PPOTrainer:
         eval_train_settings, eval_test_settings: settings evaluated (``None``: all).
         progress: show tqdm bars.
     """
+
+    kind = "ppo"
 
     def __init__(
         self,
@@ -129,12 +139,9 @@ class PPOTrainer:
             minibatches=minibatches,
             eval_every=eval_every,
         )
+        super().__init__(env_factory, logger, run_dir, seed, progress)
         self.encoder = encoder
         self.encoder_info = encoder_info or {"source": "none"}
-        self.env_factory = env_factory
-        self.logger = logger
-        self.run_dir = Path(run_dir)
-        self.seed = seed
         self.frames_per_batch = rollout_len * env_factory.num_workers
         if total_frames < self.frames_per_batch:
             raise ValueError(
@@ -145,9 +152,7 @@ class PPOTrainer:
         self.epochs, self.minibatches = epochs, minibatches
         self.max_grad_norm = max_grad_norm
         self.eval_every = eval_every
-        self.progress = progress
         self.counters = PPOCounters()
-        self.info = env_factory.info()
 
         context_size = 0
         if encoder is not None:
@@ -162,9 +167,23 @@ class PPOTrainer:
         self.advantage = GAE(gamma=gamma, lmbda=lmbda, value_network=self.critic, average_gae=True)
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr)
         self.minibatch_generator = torch.Generator().manual_seed(seed + 3)
-        self._train_settings = evaluation_settings(self.info.confounder_space, "train", eval_train_settings)
-        self._test_settings = evaluation_settings(self.info.confounder_space, "test", eval_test_settings)
-        self._evaluation_env: EnvBase | None = None
+        evaluated = self.settings(eval_train_settings, eval_test_settings)
+        self._train_settings, self._test_settings = evaluated["train"], evaluated["test"]
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> PPOTrainer:
+        """Algorithm 2: a frozen encoder (from a run, pre-trained here, or none) and PPO over the env."""
+        env_factory = instantiate(cfg.env)
+        encoder, encoder_info = _frozen_encoder(cfg, env_factory, resuming)
+        return instantiate(cfg.algo, _convert_="all")(
+            encoder,
+            env_factory,
+            logger_from_config(cfg, run_dir),
+            run_dir,
+            encoder_info,
+            seed=cfg.seed,
+            progress=cfg.progress,
+        )
 
     # -- envs ----------------------------------------------------------------------------------------
     def _with_context(self, env: EnvBase, *extra: Transform) -> EnvBase:
@@ -186,20 +205,20 @@ class PPOTrainer:
         self.loss_module.load_state_dict(state["loss_module"])
 
     def _env_built(self) -> EnvBase:
-        if getattr(self, "_collection_env", None) is None:
-            self._collection_env = self._with_context(self.env_factory.collection_env("train"), RewardSum())
-        return self._collection_env
+        return self.cached_env(
+            "collection", lambda: self._with_context(self.env_factory.collection_env("train"), RewardSum())
+        )
 
     def _evaluation_env_built(self) -> EnvBase:
-        if self._evaluation_env is None:
-            settings = self._train_settings + self._test_settings
-            self._evaluation_env = self._with_context(self.env_factory.evaluation_env(settings))
-        return self._evaluation_env
+        settings = self._train_settings + self._test_settings
+        return self.cached_env(
+            "evaluation", lambda: self._with_context(self.env_factory.evaluation_env(settings))
+        )
 
     # -- state ---------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {
-            "kind": "ppo",
+            "kind": self.kind,
             "env_id": self.info.env_id,
             "encoder_info": self.encoder_info,
             "encoder": self.encoder.state_dict() if self.encoder is not None else None,
@@ -211,11 +230,7 @@ class PPOTrainer:
 
     def resume(self) -> None:
         """Continues from ``run_dir``'s last checkpoint."""
-        state = load_checkpoint(self.run_dir)
-        expected = {"kind": "ppo", "env_id": self.info.env_id}
-        found = {k: state.get(k) for k in expected}
-        if found != expected:
-            raise ValueError(f"checkpoint in {self.run_dir} is from a {found} run; this run is {expected}")
+        state = self.load_own_checkpoint()
         self.load_policy(state)
         self.optimizer.load_state_dict(state["optimizer"])
         self.counters = PPOCounters(**state["counters"])
@@ -334,8 +349,25 @@ class PPOTrainer:
                 description=f"evaluating {len(split_of)} settings at {self.counters.frames} frames",
             )
 
-    def close(self) -> None:
-        for env in (getattr(self, "_collection_env", None), self._evaluation_env):
-            if env is not None and not env.is_closed:
-                env.close()
-        self._collection_env = self._evaluation_env = None
+
+def _frozen_encoder(
+    cfg: DictConfig, env_factory: DominoEnvFactory, resuming: bool
+) -> tuple[ContextEncoder | None, dict[str, Any]]:
+    """PPO's context encoder and how it was obtained: a finished run's, pre-trained here (not again
+    on resume: the checkpoint holds it), or none (plain PPO)."""
+    info = env_factory.info()
+    source = encoder_source(cfg)
+    if source == "none":
+        return None, {"source": "none"}
+    if source == "run":
+        return load_encoder_from_run(cfg.encoder.run_dir, info)
+    if source != "pretrain":
+        raise ValueError(
+            f"encoder.source={source!r} is not allowed; choose one of run, none (or encoder=mlp)"
+        )
+    model = build_context_model_from_config(cfg, info)
+    if model.context_encoder is None:
+        raise ValueError(f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO")
+    if not resuming:
+        instantiate(cfg.pretrain)(model, env_factory, seed=cfg.seed, progress=cfg.progress)
+    return freeze(model.context_encoder), {"source": "pretrain", "preset": model.preset.name}

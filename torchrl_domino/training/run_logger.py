@@ -13,7 +13,11 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import CSVLogger, Logger, WandbLogger
+
+from torchrl_domino.training.run_dir import WANDB_RUN_ID_FILE
 
 
 @contextmanager
@@ -150,3 +154,18 @@ class RunLogger:
                         import wandb  # here, not at the top: a csv-only run never loads wandb
 
                         wandb.teardown()
+
+
+def logger_from_config(cfg: DictConfig, run_dir: Path) -> RunLogger:
+    """The ``logger`` of ``cfg``; a resumed run's wandb id is reused so ``wandb sync`` merges the two."""
+    id_file = run_dir / WANDB_RUN_ID_FILE
+    logger = instantiate(cfg.logger)(
+        run_dir=run_dir,
+        exp_name=run_dir.name,
+        run_id=id_file.read_text().strip() if id_file.is_file() else None,
+        config=OmegaConf.to_container(cfg, resolve=True),
+    )
+    if logger.wandb_run_id is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        id_file.write_text(logger.wandb_run_id)
+    return logger

@@ -65,7 +65,7 @@ class ConfounderSampler(Transform):
     Public accessors, so that planners, scripts and docs never reach through ``env.base_env``:
 
     * :attr:`reward_fn`: the env's batched ``reward_fn(obs, action, next_obs)`` (what
-      :class:`~torchrl_domino.planners.CEMPlanner` scores imagined transitions with), or ``None``;
+      :class:`~torchrl_domino.planners.ContextCEMPlanner` scores imagined transitions with), or ``None``;
     * :attr:`done_fn`: the env's batched termination rule ``done_fn(next_obs)``, or ``None``;
     * :attr:`confounder_space`: the env's confounders (names, train/test sets, setting ids);
     * :attr:`gym_env`: the unwrapped gymnasium env itself (``confounders``, the setting in effect).

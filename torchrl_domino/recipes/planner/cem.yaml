@@ -1,5 +1,5 @@
 # CEM model-predictive control with adaptive head selection (Sec. 4.3, App. D.1, D.4).
-_target_: torchrl_domino.planners.CEMPlanner
+_target_: torchrl_domino.planners.ContextCEMPlanner
 _partial_: true
 horizon: 30            # planning horizon (App. D.1)
 population: 200        # candidate action sequences (App. D.1)

@@ -1,0 +1,99 @@
+"""What the recipes' two trainers share: built from a config, a run directory, envs built once and closed
+together, evaluation settings, the checkpoint's identity check and the run's summary.
+
+:class:`~torchrl_domino.training.ModelBasedTrainer` (Algorithm 1) and
+:class:`~torchrl_domino.training.PPOTrainer` (Algorithm 2) subclass :class:`Trainer`. The entry point
+(``python -m torchrl_domino.train``) builds whichever ``algo._target_`` names through its
+:meth:`Trainer.from_config`, so a new trainer plugs in by subclassing, without a registry.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, ClassVar
+
+from omegaconf import DictConfig
+from torchrl.envs import EnvBase
+
+from torchrl_domino.training.checkpoint import load_checkpoint
+from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
+from torchrl_domino.training.run_logger import RunLogger
+
+
+class Trainer:
+    """The common base of the recipes' trainers.
+
+    Args:
+        env_factory: builds the collection and evaluation envs.
+        logger: where scalars go (``None``: nowhere).
+        run_dir: the run directory; checkpoints go to ``run_dir/checkpoints``.
+        seed: the run's seed.
+        progress: show tqdm bars.
+
+    Subclasses set :attr:`kind` (the checkpoint's ``"kind"``), keep their counters in ``counters`` (a
+    dataclass whose fields are the run's summary) and implement :meth:`from_config`, ``train``,
+    ``resume`` and ``state_dict``.
+    """
+
+    kind: ClassVar[str]
+
+    def __init__(
+        self,
+        env_factory: DominoEnvFactory,
+        logger: RunLogger | None,
+        run_dir: str | Path,
+        seed: int,
+        progress: bool,
+    ) -> None:
+        self.env_factory = env_factory
+        self.logger = logger
+        self.run_dir = Path(run_dir)
+        self.seed = seed
+        self.progress = progress
+        self.info = env_factory.info()
+        self._envs: dict[str, EnvBase] = {}
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> Trainer:
+        """Instantiates every component of ``cfg`` (each from its ``_target_``) into this trainer."""
+        raise NotImplementedError(f"{cls.__name__} does not say how a config builds it")
+
+    # -- envs ----------------------------------------------------------------------------------------
+    def cached_env(self, name: str, build: Callable[[], EnvBase]) -> EnvBase:
+        """The env called ``name``, built on first use; :meth:`close` closes every one."""
+        if name not in self._envs:
+            self._envs[name] = build()
+        return self._envs[name]
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            if not env.is_closed:
+                env.close()
+        self._envs = {}
+
+    def settings(self, train_count: int | None, test_count: int | None) -> dict[str, list[Any]]:
+        """The settings an evaluation runs, per split: ``count`` spread over the split (``None``: all)."""
+        space = self.info.confounder_space
+        return {
+            "train": evaluation_settings(space, "train", train_count),
+            "test": evaluation_settings(space, "test", test_count),
+        }
+
+    # -- checkpoints and summary ---------------------------------------------------------------------
+    def identity(self) -> dict[str, Any]:
+        """What a checkpoint must match to be resumed by this trainer."""
+        return {"kind": self.kind, "env_id": self.info.env_id}
+
+    def load_own_checkpoint(self) -> dict[str, Any]:
+        """``run_dir``'s last checkpoint, after checking that it is this kind of run on this env."""
+        state = load_checkpoint(self.run_dir)
+        expected = self.identity()
+        found = {key: state.get(key) for key in expected}
+        if found != expected:
+            raise ValueError(f"checkpoint in {self.run_dir} is from a {found} run; this run is {expected}")
+        return state
+
+    def summary(self) -> dict[str, Any]:
+        """The counters that ``results.json`` records."""
+        return dict(self.counters.__dict__)

@@ -43,14 +43,16 @@ def distance_reward(obs, action, next_obs):
     return -(next_obs - GOAL).norm(dim=-1)
 
 
-def make_planner(model=None, **kwargs) -> ContextCEMPlanner:
+def make_planner(
+    model=None, reward_fn=distance_reward, act_dim: int = DIM, seed: int = 0, **kwargs
+) -> ContextCEMPlanner:
     defaults = {"horizon": 10, "population": 100, "num_elites": 20, "iterations": 4}
     return ContextCEMPlanner(
         model or PointMass(),
-        distance_reward,
-        action_low=-torch.ones(DIM),
-        action_high=torch.ones(DIM),
-        generator=torch.Generator().manual_seed(0),
+        reward_fn,
+        action_low=-torch.ones(act_dim),
+        action_high=torch.ones(act_dim),
+        generator=torch.Generator().manual_seed(seed),
         **{**defaults, **kwargs},
     )
 
@@ -236,16 +238,14 @@ def test_truncated_normal_noise():
 
 def test_ensemble_particles_follow_the_members():
     dynamics = ContextualDynamics(3, 1, context_size=0, context_mode="none", num_heads=2, ensemble_size=4)
-    planner = ContextCEMPlanner(
+    planner = make_planner(
         dynamics,
         lambda o, a, n: -(n**2).sum(-1),
-        -torch.ones(1),
-        torch.ones(1),
+        act_dim=1,
         horizon=4,
         population=16,
         num_elites=4,
         iterations=2,
-        generator=torch.Generator().manual_seed(0),
     )
     assert planner.num_particles == 20  # trajectory sampling through the ensemble by default
     delta = torch.arange(4.0).view(1, 1, 1, 4, 1, 1).expand(2, 3, 20, 4, 2, 3)  # member m predicts m
@@ -333,17 +333,12 @@ def test_actions_are_bit_identical_to_the_unsplit_planner(case):
         "ensemble": (ensemble, {"num_particles": 4, "done_fn": lambda n: n[..., 0] > 1.0}),
     }
     model, extra = models[case]
-    planner = ContextCEMPlanner(
+    planner = make_planner(
         model,
         lambda o, a, n: -(n**2).sum(-1) - 0.1 * (a**2).sum(-1),
-        -torch.ones(2),
-        torch.ones(2),
-        horizon=5,
-        population=16,
-        num_elites=4,
-        iterations=3,
-        generator=torch.Generator().manual_seed(7),
-        **extra,
+        act_dim=2,
+        seed=7,
+        **{"horizon": 5, "population": 16, "num_elites": 4, "iterations": 3, **extra},
     )
     g = torch.Generator().manual_seed(1)
     obs, history = torch.randn(3, 3, generator=g), torch.randn(3, 4, 8, generator=g)

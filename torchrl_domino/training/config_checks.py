@@ -241,18 +241,12 @@ def _check_confounded_env(cfg: DictConfig) -> None:
         raise ConfigError(str(error)) from None
 
 
-def _line(override: Override, value: str) -> str:
-    prefix = (
-        "~" if override.is_delete() else "++" if override.is_force_add() else "+" if override.is_add() else ""
-    )
-    return f"{prefix}{override.get_key_element().lstrip('+~')}={value}"
-
-
 def sweep_values(override: Override) -> list[str]:
     """The override lines one sweep override stands for: ``seed=0,1`` → ``[seed=0, seed=1]``."""
     if not override.is_sweep_override():
         return [override.input_line]
-    return [_line(override, value) for value in override.sweep_string_iterator()]
+    # get_key_element keeps the key's prefix (+, ++) and package (@...)
+    return [f"{override.get_key_element()}={value}" for value in override.sweep_string_iterator()]
 
 
 def check_sweep(overrides: Sequence[str]) -> int:

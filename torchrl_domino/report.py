@@ -107,6 +107,11 @@ class RunSummary:
     history: tuple[dict, ...]
 
     @property
+    def cell(self) -> tuple:
+        """Where the run sits in a grid: the same cell is the same run, wherever its file lies."""
+        return (self.algo, self.budget, self.env, self.method, self.variant, self.seed)
+
+    @property
     def label(self) -> str:
         """The paper's name of the method (``PPO+DOMINO``, ``T-MCL``), with its variant overrides."""
         name = LABELS.get(self.method, self.method)
@@ -174,10 +179,8 @@ def find_runs(directories: Iterable[Path]) -> list[RunSummary]:
             raise FileNotFoundError(f"{directory} is not a directory; give a multirun directory or results/")
         for path in sorted([*directory.rglob("results.json"), *directory.rglob("seed*.json")]):
             summary = read_summary(path)
-            key = None if summary is None else (summary.algo, summary.budget, summary.env, summary.method,
-                                                 summary.variant, summary.seed)  # fmt: skip
-            if summary is not None and key not in seen:
-                seen.add(key)
+            if summary is not None and summary.cell not in seen:  # a run committed and in its run dir
+                seen.add(summary.cell)
                 runs.append(summary)
     return runs
 

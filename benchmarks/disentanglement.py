@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 
 import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.machine import machine_header
 from torchrl_domino.probing import ProbeResult, collect_random_episodes, train_and_probe
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="600 steps per variant")
     args = parser.parse_args()
+    print(machine_header())
     steps = 600 if args.quick else args.steps
     train_data = collect_random_episodes(ENV_ID, 120, 80, seed=args.seed)
     test_data = collect_random_episodes(ENV_ID, 40, 80, seed=args.seed + 1)

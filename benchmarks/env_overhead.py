@@ -31,6 +31,7 @@ from torchrl.envs import Compose, GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 
 import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.machine import machine_header
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
 ENV_ID = "domino_envs/HalfCheetah-m-d-v0"
@@ -75,6 +76,7 @@ def main() -> None:
     if args.quick:
         args.steps, args.repeats = 500, 3
     torch.set_num_threads(1)  # the env path is single-threaded; keep torch from spinning threads
+    print(machine_header())
 
     gym_env = GymEnv(ENV_ID, max_episode_steps=args.episode_len)
     transformed = TransformedEnv(

@@ -64,6 +64,7 @@ from torch import Tensor, nn
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
+from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.planners import ContextCEMPlanner
@@ -547,6 +548,7 @@ def main() -> None:
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the per-run JSON files go")
     args = parser.parse_args()
     args.variants = [parse_variant(text) for text in args.variants]
+    print(machine_header())
     root = args.results
     for env in args.envs:
         env_id_of(env)  # a bad env name fails here, with the list of names, before any work
@@ -564,7 +566,7 @@ def main() -> None:
             data_key = (run.env, run.seed, episodes_per_setting)
             if data_key not in data_cache:  # one data set in memory at a time
                 data_cache = {data_key: collect(env_id_of(run.env), budget, run.seed, episodes_per_setting)}
-            result = run_one(run, budget, data_cache[data_key])
+            result = {**run_one(run, budget, data_cache[data_key]), "machine": machine_info()}
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(result, indent=1))
             print(f"{path.parent.relative_to(root)} seed {run.seed}: {result['seconds']:.0f} s", flush=True)

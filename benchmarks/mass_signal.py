@@ -14,6 +14,7 @@ from __future__ import annotations
 from tensordict import TensorDictBase
 
 import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.machine import machine_header
 from torchrl_domino.probing import collect_random_episodes
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
@@ -35,6 +36,7 @@ def mass_residual(data: TensorDictBase, inverse_mass: float) -> tuple[float, flo
 
 
 def main() -> None:
+    print(machine_header())
     data = {split: episodes(split) for split in ("train", "test")}
     train_inverse_mass = float((1 / data["train"]["confounders"][:, 0].double()).mean())
     for split, steps in data.items():

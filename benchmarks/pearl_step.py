@@ -55,6 +55,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 
 from torchrl_domino import keys
+from torchrl_domino.machine import machine_header
 from torchrl_domino.modules.pearl_context import MIN_VARIANCE
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import PEARLTrainer
@@ -318,6 +319,7 @@ def main() -> None:
     if args.quick:
         args.rounds, args.warmup = 4, 1
     torch.set_num_threads(args.threads)
+    print(machine_header())
     print(f"PEARL paper-size gradient step; {args.rounds} rounds; torch threads {torch.get_num_threads()}")
     rows = {}
     for env in args.envs:

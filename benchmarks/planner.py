@@ -26,17 +26,20 @@ data), scored with HalfCheetah's ``reward_fn`` (``domino_envs/HalfCheetah-m-d-v0
    information only.
 
 5. ours alone at the B of the paper's budget (``PAPER_BATCHES``: 10, every trajectory of a collection
-   iteration in one call; 24, the last evaluation's 8 train + 16 test settings), against the bf16
-   matmul peak at the same rows, and the ceiling that exact Swish activations leave: the share of a
-   step they take beside the matmuls at their ``addmm(out=)`` speed (:func:`swish_share`).
+   iteration in one call; 24, the last evaluation's 8 train + 16 test settings), in the dtype
+   ``compute_dtype=auto`` picks here, against that dtype's matmul peak at the same rows, and the
+   ceiling that exact Swish activations leave: the share of a step they take beside the matmuls at
+   their ``addmm(out=)`` speed (:func:`swish_share`).
 
 Each (contender, B) has its own planner instance, so our per-env warm start works as in use (most
 ``history_mask`` rows are valid: the envs are mid-episode). Every contender is warmed up, then the
 contenders run interleaved, round after round, and each reports the median of its per-call times
 (actions/s = B / median). The last three lines are ``ratio_vs_torchrl=<ours / TorchRL actions/s at
 B = 8>`` (ours = our fastest variant, named on the line above), ``flop_efficiency=<ours' achieved
-GFLOP/s at B = 8 / measured fp32 peak>`` and ``bf16_peak_fraction=<ours-bf16's achieved GFLOP/s / the
-bf16 peak at the same rows, the lower of B = 10 and 24>``; the B = 1 ratio comes before them.
+GFLOP/s at B = 8 / measured fp32 peak>`` and ``peak_fraction=<ours' achieved GFLOP/s / the matmul peak at
+the same rows, the lower of B = 10 and 24>``, both in the dtype ``compute_dtype=auto`` picks on this machine
+(named on the line); the B = 1 ratio comes before them. On a CPU without native bf16 the bf16 planner and
+peaks are skipped (the first lines say why): they would time torch's emulation.
 
     python benchmarks/planner.py                  # ~4 min on the 2-core CPU
     python benchmarks/planner.py --quick          # ~1.5 min, fewer rounds
@@ -63,6 +66,8 @@ from torchrl.envs import ModelBasedEnvBase
 from torchrl.modules import CEMPlanner as TorchRLCEMPlanner
 
 import torchrl_domino  # noqa: F401  (registers the envs)
+from torchrl_domino.compute_dtype import resolve_compute_dtype
+from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextualDynamics
 
 ENV_ID = "domino_envs/HalfCheetah-m-d-v0"
@@ -213,9 +218,14 @@ def build_torchrl_planner(
 
 
 def build_our_planners(
-    dynamics: ContextualDynamics, reward_fn: Callable, quiet: bool = False, device: torch.device | str = "cpu"
+    dynamics: ContextualDynamics,
+    reward_fn: Callable,
+    quiet: bool = False,
+    device: torch.device | str = "cpu",
+    bf16: bool = True,
 ) -> dict[str, nn.Module]:
-    """``{"fp32": planner, "bf16": planner}`` (bf16 only if the planner takes ``compute_dtype``)."""
+    """``{"fp32": planner, "bf16": planner}`` (bf16 only if asked and the planner takes
+    ``compute_dtype``)."""
     try:
         from torchrl_domino.planners import ContextCEMPlanner
     except ImportError as err:
@@ -232,9 +242,10 @@ def build_our_planners(
         "iterations": ITERATIONS,
     }
     planners = {"fp32": ContextCEMPlanner(dynamics, reward_fn, **kwargs)}
-    if "compute_dtype" in inspect.signature(ContextCEMPlanner).parameters:
+    has_dtype = "compute_dtype" in inspect.signature(ContextCEMPlanner).parameters
+    if bf16 and has_dtype:
         planners["bf16"] = ContextCEMPlanner(dynamics, reward_fn, compute_dtype=torch.bfloat16, **kwargs)
-    elif not quiet:
+    elif bf16 and not quiet:
         print("# our planner has no compute_dtype argument: fp32 only")
     return {name: planner.to(device) for name, planner in planners.items()}
 
@@ -301,14 +312,21 @@ def matmul_timer(
     return run
 
 
+DTYPE_NAMES = {torch.float32: "fp32", torch.bfloat16: "bf16"}
+
+
 def peak_timers(
-    shapes: list[tuple[int, int]], batches: tuple[int, ...], device: torch.device
+    shapes: list[tuple[int, int]],
+    batches: tuple[int, ...],
+    device: torch.device,
+    dtypes: tuple[torch.dtype, ...] = (torch.float32, torch.bfloat16),
 ) -> dict[tuple[str, str, int], Callable[[], float]]:
     """``(dtype name, kind, B) -> timer`` at rows = B · population, ~0.1 s a sample."""
     timers = {}
     for batch in batches:
         reps = max(1, 200 // batch)
-        for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+        for dtype in dtypes:
+            name = DTYPE_NAMES[dtype]
             for kind in MATMUL_KINDS:
                 timers[name, kind, batch] = matmul_timer(
                     shapes, batch * POPULATION, dtype, kind, reps, device
@@ -316,15 +334,21 @@ def peak_timers(
     return timers
 
 
-def swish_share(shapes: list[tuple[int, int]], batch: int, device: torch.device, reps: int = 20) -> float:
-    """The share of a bf16 model step that its Swish activations take when the matmuls run at their
+def swish_share(
+    shapes: list[tuple[int, int]],
+    batch: int,
+    device: torch.device,
+    reps: int = 20,
+    dtype: torch.dtype = torch.bfloat16,
+) -> float:
+    """The share of a ``dtype`` model step that its Swish activations take when the matmuls run at their
     ``addmm(out=)`` speed: time(Swish) / (time(matmuls) + time(Swish)) at rows = B · population, one
     Swish per hidden layer, in place, as the planner's folded path runs them. ``1 − share`` bounds the
     fraction of the matmul peak a planner that computes the paper's Swish exactly can reach."""
     rows = batch * POPULATION
     gen = torch.Generator().manual_seed(batch)
-    hidden = [torch.randn(rows, o, generator=gen).to(device, torch.bfloat16) for _, o in shapes[:-1]]
-    matmuls = matmul_timer(shapes, rows, torch.bfloat16, "addmm", reps, device)
+    hidden = [torch.randn(rows, o, generator=gen).to(device, dtype) for _, o in shapes[:-1]]
+    matmuls = matmul_timer(shapes, rows, dtype, "addmm", reps, device)
     flops = 2.0 * rows * sum(i * o for i, o in shapes) * reps
 
     def swish_seconds() -> float:
@@ -358,11 +382,13 @@ def main() -> None:
         args.rounds, args.b1_calls, args.warmup = 3, 2, 1
     torch.manual_seed(args.seed)
     wall_start, cpu_start = time.perf_counter(), cpu_times()
-    cpu = torch.backends.cpu.get_cpu_capability()
+    print(machine_header())
+    auto = resolve_compute_dtype("auto", device)  # the dtype the recipes' planner runs in here
+    bf16 = auto.dtype == torch.bfloat16
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(
-        f"torch {torch.__version__}, threads={torch.get_num_threads()}, cpu capability={cpu}, load avg {load}"
-    )
+    print(f"load avg {load}; planner compute_dtype {auto.reason}")
+    if not bf16:
+        print(f"# bf16 planner and peaks skipped: {auto.reason} (emulated bf16 would measure the emulation)")
     print(
         f"settings: population={POPULATION} elites={NUM_ELITES} iterations={ITERATIONS} horizon={HORIZON}; "
         f"obs={OBS_DIM} act={ACT_DIM} context={NUM_CONTEXTS}x{CONTEXT_DIM}; rounds={args.rounds}"
@@ -378,7 +404,7 @@ def main() -> None:
     for batch in (*BATCHES, *PAPER_BATCHES):
         if batch in BATCHES:
             planners["torchrl", batch] = build_torchrl_planner(dynamics, reward_fn, device)
-        for name, planner in build_our_planners(dynamics, reward_fn, batch > 1, device).items():
+        for name, planner in build_our_planners(dynamics, reward_fn, batch > 1, device, bf16).items():
             planners[f"ours-{name}", batch] = planner
     names = list(dict.fromkeys(name for name, _ in planners))
     runners: dict[tuple[str, int], Callable[[], float]] = {}
@@ -386,7 +412,8 @@ def main() -> None:
         inputs = make_inputs(key[1], device=device)
         given = inputs.select("observation", "context") if key[0] == "torchrl" else inputs
         runners[key] = call_timer(planner, given)
-    peaks = peak_timers(shapes, (*BATCHES, *PAPER_BATCHES), device)
+    dtypes = (torch.float32, torch.bfloat16) if bf16 else (torch.float32,)
+    peaks = peak_timers(shapes, (*BATCHES, *PAPER_BATCHES), device, dtypes)
 
     for run in [*runners.values(), *peaks.values()]:
         for _ in range(args.warmup):
@@ -405,8 +432,9 @@ def main() -> None:
     for (name, kind, batch), value in peak.items():
         print(f"matmul {name} {kind:<6} rows={batch * POPULATION:5d} (B={batch}): {value:7.1f} GFLOP/s")
     fp32_peak = max(value for (name, _, _), value in peak.items() if name == "fp32")
-    bf16_peak = max(value for (name, _, _), value in peak.items() if name == "bf16")
-    print(f"measured fp32 peak = {fp32_peak:.1f} GFLOP/s (bf16, for information: {bf16_peak:.1f})")
+    bf16_peaks = [value for (name, _, _), value in peak.items() if name == "bf16"]
+    bf16_info = f" (bf16, for information: {max(bf16_peaks):.1f})" if bf16_peaks else ""
+    print(f"measured fp32 peak = {fp32_peak:.1f} GFLOP/s{bf16_info}")
 
     # 1, 2 and 4: the planners.
     header = ("contender", "B", "ms/call", "actions/s", "GFLOP/call", "GFLOP/s", "eff")
@@ -446,20 +474,25 @@ def main() -> None:
     print(f"ours = {best} (our fastest variant at B=8); flop_efficiency is against the fp32 peak")
     print(f"ratio_vs_torchrl={rate[best, 8] / rate['torchrl', 8]:.3f}")
     print(f"flop_efficiency={achieved[best, 8] / fp32_peak:.3f}")
-    # Against the bf16 matmul peak at the paper's B: the best bf16 median at the same rows.
-    if "ours-bf16" not in names:
-        print("bf16_peak_fraction=nan")
+    # Against the matmul peak of the dtype compute_dtype=auto picks, at the paper's B and the same rows.
+    dtype_name = DTYPE_NAMES[auto.dtype]
+    contender = f"ours-{dtype_name}"
+    if contender not in names:
+        print(f"peak_fraction=nan  ({auto.name}: no such planner here)")
         return
     fractions = {}
     for batch in PAPER_BATCHES:
-        bf16_at = max(value for (name, _, b), value in peak.items() if name == "bf16" and b == batch)
-        fractions[batch] = achieved["ours-bf16", batch] / bf16_at
-        ceiling = 1 - swish_share(shapes, batch, device)
+        peak_at = max(value for (name, _, b), value in peak.items() if name == dtype_name and b == batch)
+        fractions[batch] = achieved[contender, batch] / peak_at
+        ceiling = 1 - swish_share(shapes, batch, device, dtype=auto.dtype)
         print(
-            f"ours-bf16 at B={batch}: {achieved['ours-bf16', batch]:.1f} GFLOP/s of a {bf16_at:.1f} "
-            f"bf16 peak = {fractions[batch]:.3f}; exact Swish caps it at {ceiling:.3f} here"
+            f"{contender} at B={batch}: {achieved[contender, batch]:.1f} GFLOP/s of a {peak_at:.1f} "
+            f"{dtype_name} peak = {fractions[batch]:.3f}; exact Swish caps it at {ceiling:.3f} here"
         )
-    print(f"bf16_peak_fraction={min(fractions.values()):.3f}  (the lower of B = {PAPER_BATCHES})")
+    print(
+        f"peak_fraction={min(fractions.values()):.3f}  ({auto.name}, the dtype compute_dtype=auto picks "
+        f"here; the lower of B = {PAPER_BATCHES})"
+    )
 
 
 if __name__ == "__main__":

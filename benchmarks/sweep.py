@@ -27,6 +27,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from torchrl_domino.machine import machine_header
 from torchrl_domino.report import find_runs, report
 from torchrl_domino.training.config_checks import CONFIG_NAME, RECIPES_DIR
 from torchrl_domino.training.run_dir import multirun_subdir
@@ -110,6 +111,7 @@ class Grid:
             "overrides", nargs="*", help="overrides for every run: loss.cross_estimator=paper"
         )
         args = parser.parse_args(argv)
+        print(machine_header())  # each run records its own machine in its results.json
         if args.jobs is not None and args.jobs < 1:
             parser.error(f"--jobs must be at least 1, got {args.jobs}")
         name = args.name or f"{self.algo}_{args.budget}"

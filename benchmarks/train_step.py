@@ -8,9 +8,9 @@ negatives, H = 10, H_future = 5), in Algorithm 1's order: an Adam step of the en
 
 * **ours**: ``ContextModelUpdater.step(batch)`` on the ``ContextBatchSampler`` tensordict, with
   everything the recipes get from it (the loss modules' tensordict plumbing, the diagnostics, the
-  per-loss gradient norms, the non-finite checks). ``ours bf16`` is the same with
-  ``compute_dtype="bfloat16"`` (``algo.compute_dtype``: autocast forward passes, float32 parameters
-  and losses' math).
+  per-loss gradient norms, the non-finite checks). ``ours bf16`` (only where the CPU runs bf16
+  natively) is the same with ``compute_dtype="bfloat16"`` (``algo.compute_dtype``: autocast forward
+  passes, float32 parameters and losses' math).
 * **plain**: a hand-written function on raw tensors, ``F.linear`` on a copy of the same parameters,
   the same losses written out (no tensordict, no modules, no diagnostics), and two ``torch.optim.Adam``.
 
@@ -44,7 +44,9 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
+from torchrl_domino.compute_dtype import resolve_compute_dtype
 from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.modules.history_bodies import FlatHistoryBody, SetHistoryBody
 from torchrl_domino.objectives import ContextModel, build_context_model
@@ -263,7 +265,7 @@ def timed(fn: Callable[[], object]) -> float:
 
 
 def measure(
-    env: str, encoder: str, rounds: int, warmup: int, seed: int, trajectories: int
+    env: str, encoder: str, rounds: int, warmup: int, seed: int, trajectories: int, bf16: bool
 ) -> dict[str, float]:
     model, sampler = build(env, encoder, seed, trajectories)
     plain = PlainStep(model)
@@ -272,13 +274,14 @@ def measure(
     if gap > 1e-3:
         raise SystemExit(f"the plain step does not compute our losses (gap {gap:.3g}): fix the benchmark")
     ours = ContextModelUpdater(model, LR)
-    ours_bf16 = ContextModelUpdater(copy.deepcopy(model), LR, compute_dtype="bfloat16")
     # each contender takes (tensordict batch, raw tensors) and uses the one it is written for
     contenders: dict[str, Callable[[TensorDictBase, dict[str, Tensor]], object]] = {
         "ours fp32": lambda batch, raw: ours.step(batch),
         "plain fp32": lambda batch, raw: plain.step(raw),
-        "ours bf16": lambda batch, raw: ours_bf16.step(batch),
     }
+    if bf16:  # only where bf16 is native: elsewhere it would time torch's emulation
+        ours_bf16 = ContextModelUpdater(copy.deepcopy(model), LR, compute_dtype="bfloat16")
+        contenders["ours bf16"] = lambda batch, raw: ours_bf16.step(batch)
     times: dict[str, list[float]] = {name: [] for name in contenders}
     for i in range(warmup + rounds):
         batch = sampler.sample()
@@ -344,13 +347,18 @@ def main() -> None:
         args.rounds, args.warmup = 10, 2
     if args.threads:
         torch.set_num_threads(args.threads)
+    print(machine_header())
+    auto = resolve_compute_dtype("auto")
+    bf16 = auto.dtype == torch.bfloat16
+    if not bf16:
+        print(f"# ours bf16 skipped: {auto.reason}")
     print(
         f"{args.env}: batch {BATCH}, K-1 = {NEGATIVES}, H = {HISTORY}, H_future = {FUTURE}; "
         f"{args.trajectories} x {STEPS} stored steps; {args.rounds} rounds; "
         f"torch threads {torch.get_num_threads()}"
     )
     results = {
-        encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed, args.trajectories)
+        encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed, args.trajectories, bf16)
         for encoder in args.encoders
     }
     print(f"{'encoder':<8} {'contender':<11} {'ms/step':>8} {'steps/s':>8}")
@@ -358,11 +366,14 @@ def main() -> None:
         for name, ms in row.items():
             print(f"{encoder:<8} {name:<11} {ms:8.1f} {1e3 / ms:8.1f}")
     for encoder, row in results.items():
-        print(f"ratio_vs_plain[{encoder}]={row['plain fp32'] / row['ours fp32']:.3f}  "
-              f"bf16: {row['plain fp32'] / row['ours bf16']:.3f}")  # fmt: skip
+        bf16_ratio = f"  bf16: {row['plain fp32'] / row['ours bf16']:.3f}" if bf16 else ""
+        print(f"ratio_vs_plain[{encoder}]={row['plain fp32'] / row['ours fp32']:.3f}{bf16_ratio}")
     default = "set" if "set" in results else next(iter(results))
     row = results[default]
-    print(f"ratio_bf16_vs_plain={row['plain fp32'] / row['ours bf16']:.3f}  ({default})")
+    if bf16:
+        print(f"ratio_bf16_vs_plain={row['plain fp32'] / row['ours bf16']:.3f}  ({default})")
+    else:
+        print(f"ratio_bf16_vs_plain skipped ({auto.reason})")
     print(f"ratio_vs_plain={row['plain fp32'] / row['ours fp32']:.3f}")
 
 

@@ -78,7 +78,7 @@ def test_bfloat16_autocast_stays_within_tolerance_of_float32(encoder):
 
 def test_a_bad_compute_dtype_is_refused_by_name():
     model, _ = build("HalfCheetah-m-d-v0", "mlp", seed=0)
-    with pytest.raises(ValueError, match="compute_dtype='bf16' is not allowed; choose one of float32"):
+    with pytest.raises(ValueError, match="compute_dtype='bf16' is not allowed; choose one of auto, float32"):
         ContextModelUpdater(model, 1e-3, compute_dtype="bf16")
 
 

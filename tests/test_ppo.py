@@ -44,8 +44,9 @@ def test_a_smoke_ppo_run_with_each_encoder_source(
         overrides = ["recipe=ppo_mino", f"encoder={model_based_run}"]
     run_dir = tmp_path / "run"
     done = run_train(*overrides, *smoke, f"hydra.run.dir={run_dir}")
-    first, header = done.stdout.splitlines()[:2]
+    first, machine, header = done.stdout.splitlines()[:3]
     assert first == f"run directory: {run_dir}"
+    assert machine.startswith("machine: ")  # PPO chooses no compute dtype: no dtype line
     assert header.startswith(f"{label} on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 4 updates")
     assert "split  setting  mass  length  return" in done.stdout and "MSE" not in done.stdout
     summary = json.loads((run_dir / "results.json").read_text())

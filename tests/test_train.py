@@ -33,10 +33,14 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_
     lines = done.stdout.splitlines()
     assert lines[0] == f"run directory: {run_dir}"  # where the run goes, first and last
     assert lines[-1] == f"run directory: {run_dir} (table.txt, results.json, train.log, checkpoints/)"
-    assert lines[1].startswith("domino on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 3 iterations, ")
-    assert lines[1].endswith(" s") and ", 120 frames, " in lines[1]  # the header quickstart shows
+    machine, dtype, title = lines[1:4]  # the machine and the compute dtype, then the table's title
+    assert machine.startswith("machine: ") and " | native bf16: " in machine
+    assert dtype.startswith("compute dtype: planner auto: ") and "; update float32 as asked" in dtype
+    assert title.startswith("domino on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 3 iterations, ")
+    assert title.endswith(" s") and ", 120 frames, " in title  # the header quickstart shows
     log = (run_dir / "train.log").read_text()
-    assert f"run directory: {run_dir}" in log and lines[1] in log and "test     mean" in log
+    assert f"run directory: {run_dir}" in log and "test     mean" in log
+    assert all(line in log for line in (machine, dtype, title))
     assert "split  setting  mass  length  return  1-step MSE  k-step MSE" in done.stdout
     assert " test     mean " in done.stdout and "train     mean " in done.stdout
     summary = json.loads((run_dir / "results.json").read_text())
@@ -44,6 +48,9 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_
     assert (summary["iteration"], summary["frames"], summary["buffer_size"]) == (3, 120, 120)
     assert summary["overrides"] == list(smoke)  # hydra.run.dir is Hydra's own, kept in .hydra/hydra.yaml
     assert summary["commit"] is None or len(summary["commit"].split("+")[0]) == 40  # what made the run
+    assert summary["machine"]["cpu_capability"] and isinstance(summary["machine"]["native_bf16"], bool)
+    assert {"cpu_model", "torch_threads", "gpu"} <= set(summary["machine"])
+    assert summary["compute_dtype"]["planner"] == dtype.split("planner ", 1)[1].split(";")[0]
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
     last_scalars = summary["history"][-1]["scalars"]
@@ -111,6 +118,14 @@ def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
             "algo.interim_eval_test_settings=0 must be a positive int",
         ),
         (["resume=/nonexistent/run"], "resume=/nonexistent/run: no /nonexistent/run/.hydra/overrides.yaml"),
+        (
+            ["planner.compute_dtype=float8"],
+            "planner.compute_dtype='float8' is not allowed; choose one of auto, float32, bfloat16, float16",
+        ),
+        # values only the build checks (Hydra has made the run directory by then): it is removed again
+        (["budget=smoke", "algo.epochs=-3"], "epochs=-3 must be a positive int"),
+        (["budget=smoke", "planner.horizon=0"], "horizon=0 must be a positive int"),
+        (["budget=smoke", "encoder.history_len=0"], "history_len=0 must be a positive int"),
     ],
 )
 def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, tmp_path, monkeypatch):
@@ -121,7 +136,7 @@ def test_bad_input_gives_a_one_line_error_before_any_work(overrides, expected, t
     message = str(error.value.code)
     assert message.startswith("error: ") and "\n" not in message
     assert expected in message
-    assert not checkpoint_path(run_dir).exists()
+    assert not run_dir.exists()  # nothing left behind: the corrected command into it just runs
 
 
 @pytest.mark.parametrize("encoder", ["set", "mlp"])

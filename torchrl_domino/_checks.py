@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import torch
-
 
 def check_positive_ints(
     prefix: str = "", *, or_none: str | None = None, error: type[ValueError] = ValueError, **values: object
@@ -34,13 +32,3 @@ def check_positive_ints(
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             tail = "" if or_none is None else f" {or_none}"
             raise error(f"{prefix}{name}={value!r} must be a positive int{tail}")
-
-
-def as_compute_dtype(dtype: torch.dtype | str | None, name: str = "compute_dtype") -> torch.dtype | None:
-    """``torch.bfloat16`` or its name ``"bfloat16"`` (what a YAML recipe can say); ``None`` stays ``None``."""
-    if dtype is None or isinstance(dtype, torch.dtype):
-        return dtype
-    allowed = ("float32", "bfloat16", "float16")
-    if dtype not in allowed:
-        raise ValueError(f"{name}={dtype!r} is not allowed; choose one of {', '.join(allowed)} or null")
-    return getattr(torch, dtype)

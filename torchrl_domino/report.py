@@ -102,17 +102,41 @@ def grouped(runs: Iterable[RunSummary]) -> dict[tuple[str, str], dict[tuple, lis
     return dict(sorted(tables.items()))
 
 
+def _machines(runs: Iterable[RunSummary]) -> list[str]:
+    return sorted({run.machine for run in runs})
+
+
 def format_table(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
-    """A markdown table: mean ± std over the seeds of each (env, method) of one algo and budget."""
+    """A markdown table: mean ± std over the seeds of each (env, method) of one algo and budget.
+
+    A table whose runs come from more than one machine (:attr:`RunSummary.machine`; a summary older than
+    the machine record counts as ``unrecorded``) gets a ``machine`` column, and a row whose seeds ran
+    on different machines marks its ``s/run`` mean with ``†`` and a footnote says what it averages.
+    """
     metrics = METRICS[algo]
+    mixed = len(_machines(run for runs in rows.values() for run in runs)) > 1
+    machine_header = " machine |" if mixed else ""
     lines = [
-        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} | s/run |",
-        "|---|---|---|" + "---|" * (len(metrics) + 1),
+        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} | s/run |{machine_header}",
+        "|---|---|---|" + "---|" * (len(metrics) + 1 + mixed),
     ]
+    averaged_across = False
     for (env, label), runs in rows.items():
         cells = [mean_std([metric.value(run.history) for run in runs]) for metric in metrics]
-        seconds = statistics.mean(run.seconds for run in runs)
-        lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds:.0f} |")
+        seconds = f"{statistics.mean(run.seconds for run in runs):.0f}"
+        machine_cell = ""
+        if mixed:
+            machines = _machines(runs)
+            if len(machines) > 1:
+                seconds, averaged_across = f"{seconds} †", True
+            machine_cell = f" {'; '.join(machines)} |"
+        lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds} |{machine_cell}")
+    if mixed:
+        lines.append("")
+        lines.append(
+            "Runs from more than one machine: compare s/run only within one machine"
+            + ("; † averages runs from different machines." if averaged_across else ".")
+        )
     return "\n".join(lines)
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from torchrl_domino.machine import machine_label
 from torchrl_domino.training.config_checks import GROUPS
 
 # The paper's names of the methods, in the order rows are listed.
@@ -38,6 +39,8 @@ ENV_ORDER = (
 )
 # Overrides that say which cell of the grid a run is, or how it reports: not a variant of the method.
 GRID_KEYS = ("recipe", "env", "budget", "seed", "logger", "progress", "overwrite", "resume")
+# The machine of a summary written before results.json recorded one.
+UNRECORDED_MACHINE = "unrecorded"
 DEFAULT_CHOICES = {"env": "pendulum_m_l", "budget": "paper", "loss": "domino", "algo": "mb", "encoder": "set"}
 
 
@@ -54,6 +57,7 @@ class RunSummary:
     seed: int
     seconds: float
     history: tuple[dict, ...]
+    machine: str = UNRECORDED_MACHINE  # machine_label of the summary's "machine" (older summaries: none)
 
     @property
     def cell(self) -> tuple:
@@ -120,6 +124,7 @@ def read_summary(path: Path) -> RunSummary | None:
         seed=int(seed),
         seconds=float(summary.get("seconds", float("nan"))),
         history=tuple(summary["history"]),
+        machine=machine_label(summary["machine"]) if summary.get("machine") else UNRECORDED_MACHINE,
     )
 
 

@@ -38,6 +38,7 @@ from hydra.types import RunMode
 from hydra.utils import get_class
 from omegaconf import DictConfig
 
+from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import (
     CheckpointError,
     check_readable,
@@ -60,8 +61,11 @@ from torchrl_domino.training.report import format_table
 from torchrl_domino.training.run_dir import (
     HYDRA_FILES,
     RunDirError,
+    RunLock,
     check_not_in_use,
     claim_run_dir,
+    discard_unstarted_run,
+    earlier_run_files,
     explicit_run_dir,
     lock_run_dir,
 )
@@ -155,12 +159,12 @@ def run(cfg: DictConfig) -> None:
     except RunDirError as error:
         raise _fail(error, run_dir, multirun) from None
     try:
-        _run_locked(cfg, run_dir, multirun)
+        _run_locked(cfg, run_dir, multirun, lock)
     finally:
         lock.release()
 
 
-def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
+def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool, lock: RunLock) -> None:
     # In a multirun the directory is named by the run's overrides, so rerunning the sweep's command
     # finds it again: a finished run is skipped and a killed one continues from its checkpoint.
     if multirun and _finished(run_dir):
@@ -169,6 +173,7 @@ def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
     resuming = cfg.resume is not None or (multirun and checkpoint_path(run_dir).is_file())
     log.info("run directory: %s%s", run_dir, " (resuming)" if resuming else "")
     seed_global_rngs(cfg.seed)
+    before = earlier_run_files(run_dir, ignore=HYDRA_FILES)  # an earlier run's, kept if this one fails
     try:
         if not resuming and checkpoint_path(run_dir).is_file():  # a default-named dir reused
             claim_run_dir(run_dir, overwrite=cfg.overwrite, ignore=HYDRA_FILES)
@@ -178,7 +183,15 @@ def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
         if resuming:
             trainer.resume()
     except (ValueError, TypeError, KeyError, InstantiationException) as error:  # RunDirError too
-        raise _fail(_unwrap(error), run_dir, multirun) from None
+        failure = _fail(_unwrap(error), run_dir, multirun)
+        if not resuming and not isinstance(error, RunDirError):  # a bad value: leave no run behind
+            discard_unstarted_run(run_dir, lock, keep=before)
+        raise failure from None
+    machine = machine_info()
+    log.info("%s", machine_header(machine))
+    dtypes = trainer.compute_dtypes()
+    if dtypes:
+        log.info("compute dtype: %s", "; ".join(f"{part} {reason}" for part, reason in dtypes.items()))
     try:
         results = trainer.train()
     except NonFiniteLossError as error:
@@ -191,6 +204,8 @@ def _run_locked(cfg: DictConfig, run_dir: Path, multirun: bool) -> None:
         "seed": cfg.seed,
         "overrides": list(HydraConfig.get().overrides.task),
         "commit": source_commit(),
+        "machine": machine,
+        "compute_dtype": dtypes,
         **trainer.summary(),
     }
     (run_dir / "results.json").write_text(json.dumps(summary, indent=1))

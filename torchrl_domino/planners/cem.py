@@ -25,7 +25,8 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_domino import keys
-from torchrl_domino._checks import as_compute_dtype, check_positive_ints
+from torchrl_domino._checks import check_positive_ints
+from torchrl_domino.compute_dtype import module_device, resolve_compute_dtype
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.planners.optimizer import cem_optimize, truncated_normal
 from torchrl_domino.planners.rollout import (
@@ -60,8 +61,11 @@ class ContextCEMPlanner(TensorDictModuleBase):
             ``adaptive_window`` real transitions of ``history`` (T-MCL); a random head when there is no
             history yet. ``False`` plans with the mean of the heads.
         adaptive_window: ``N`` past transitions for the head choice (default: all of ``history``).
-        compute_dtype: e.g. ``torch.bfloat16`` to run the rollouts under autocast (faster matmuls on
-            CPUs with AVX-512 BF16); ``None`` keeps the model's dtype.
+        compute_dtype: the rollouts' matmul dtype: ``"auto"`` (bfloat16 where the dynamics' device runs
+            it natively, else float32: :mod:`torchrl_domino.compute_dtype`), ``"bfloat16"`` /
+            ``torch.bfloat16`` (autocast; emulated and much slower on a CPU without AVX512-BF16 or AMX,
+            which warns once), ``"float32"`` or ``None`` (the model's float32). The choice and its reason
+            are :attr:`compute_choice`.
         generator: a ``torch.Generator`` for the sampling, for repeatable plans.
 
     Per-env state: the warm-start mean ``[B, horizon, a]`` lives in the module, indexed by env; an env
@@ -124,7 +128,8 @@ class ContextCEMPlanner(TensorDictModuleBase):
         ensemble_size = getattr(dynamics, "ensemble_size", 1)
         self.num_particles = num_particles or (20 if ensemble_size > 1 else 1)
         self.adaptive, self.adaptive_window = adaptive, adaptive_window
-        self.compute_dtype = as_compute_dtype(compute_dtype)
+        self.compute_choice = resolve_compute_dtype(compute_dtype, module_device(dynamics))
+        self.compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
         self.generator = generator
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)

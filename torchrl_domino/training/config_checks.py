@@ -29,6 +29,7 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
+from torchrl_domino.compute_dtype import check_compute_dtype
 from torchrl_domino.training.config_schema import register_schemas
 from torchrl_domino.training.envs import (
     confounded_env_id,
@@ -233,7 +234,19 @@ def check_overrides(overrides: Sequence[str]) -> DictConfig:
         _check_group(override.key_or_group, override.value())
     cfg = compose_config(list(overrides))
     _check_confounded_env(cfg)
+    _check_compute_dtypes(cfg)
     return cfg
+
+
+def _check_compute_dtypes(cfg: DictConfig) -> None:
+    """A bad ``planner.compute_dtype`` / ``algo.compute_dtype``: one line before the run directory exists
+    (nothing is measured here; ``auto`` is resolved when the run builds its parts)."""
+    for name in ("planner.compute_dtype", "algo.compute_dtype"):
+        value = OmegaConf.select(cfg, name, default=None)
+        try:
+            check_compute_dtype(value, name)
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
 
 
 def _is_model_based(cfg: DictConfig) -> bool:

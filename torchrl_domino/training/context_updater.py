@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from torchrl_domino._checks import as_compute_dtype
+from torchrl_domino.compute_dtype import ComputeDtype, module_device, resolve_compute_dtype
 from torchrl_domino.objectives import ContextModel
 
 
@@ -30,17 +30,24 @@ class ContextModelUpdater:
     Args:
         model: the preset's parts.
         lr: α, for the encoders and the dynamics.
-        compute_dtype: e.g. ``torch.bfloat16`` (or ``"bfloat16"``) to run the forward passes under
-            autocast: about twice the speed on CPUs with bf16 matmuls (docs/performance.md). The
-            parameters, the optimizer state and the losses' math (the InfoNCE critics, the Gaussian
-            NLL) stay in float32. ``None``: the model's dtype.
+        compute_dtype: ``torch.bfloat16`` (or ``"bfloat16"``) to run the forward passes under
+            autocast: about twice the speed on CPUs with bf16 matmuls for the flat encoder
+            (docs/performance.md), emulated and many times slower on a CPU without them (one warning).
+            ``"auto"``: bfloat16 only where the model's device runs it natively
+            (:mod:`torchrl_domino.compute_dtype`). The parameters, the optimizer state and the losses'
+            math (the InfoNCE critics, the Gaussian NLL) stay in float32. ``None`` or ``"float32"``:
+            the model's float32. The choice and its reason are :attr:`compute_choice`.
     """
 
     def __init__(
-        self, model: ContextModel, lr: float, compute_dtype: torch.dtype | str | None = None
+        self,
+        model: ContextModel,
+        lr: float,
+        compute_dtype: ComputeDtype | torch.dtype | str | None = None,
     ) -> None:
         self.model = model
-        self.compute_dtype = as_compute_dtype(compute_dtype)
+        self.compute_choice = resolve_compute_dtype(compute_dtype, module_device(model.dynamics))
+        self.compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
         infonce = model.loss.infonce_loss
         relation = model.loss.relation_loss
         encoder_modules = (

@@ -243,6 +243,13 @@ class ModelBasedTrainer(Trainer):
     def summary(self) -> dict[str, Any]:
         return {**super().summary(), "buffer_size": len(self.buffer)}
 
+    def compute_dtypes(self) -> dict[str, str]:
+        parts = {
+            "planner": getattr(self.planner, "compute_choice", None),
+            "update": self.updater.compute_choice,
+        }
+        return {name: choice.reason for name, choice in parts.items() if choice is not None}
+
     # -- the loop ------------------------------------------------------------------------------------
     def train(self) -> list[SettingResult]:
         """Runs the remaining iterations; returns the last evaluation's per-setting results."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -108,11 +109,20 @@ class RunLock:
         self._fd = fd
         return self
 
-    def release(self) -> None:
-        """Drops the lock (the file stays; the next run locks it again). Safe to call twice."""
+    def release(self, remove: bool = False) -> None:
+        """Drops the lock (the file stays; the next run locks it again). Safe to call twice.
+
+        ``remove``: also delete the lock file, while still holding it (so no other run can hold the
+        file being deleted), and the run directory if nothing else is left in it: what a run that
+        never started does (:func:`discard_unstarted_run`).
+        """
         fd, self._fd = self._fd, None
+        if remove:
+            self.path.unlink(missing_ok=True)
         if fd is not None:
             os.close(fd)  # closing the only descriptor releases the flock
+        if remove and self.run_dir.is_dir() and not any(self.run_dir.iterdir()):
+            self.run_dir.rmdir()
 
     def __enter__(self) -> RunLock:
         return self.acquire()
@@ -161,6 +171,26 @@ HYDRA_FILES = (".hydra", "train.log")
 def earlier_run_files(run_dir: Path, ignore: Sequence[str] = ()) -> list[str]:
     """The files and folders of an earlier run in ``run_dir`` (empty when it holds none)."""
     return [name for name in RUN_FILES if name not in ignore and (run_dir / name).exists()]
+
+
+def discard_unstarted_run(run_dir: Path, lock: RunLock, keep: Sequence[str] = ()) -> None:
+    """Removes what a run that failed before its first step wrote into ``run_dir``: Hydra's
+    ``.hydra/`` and ``train.log``, the loggers' folders, the lock file and the directory itself if it
+    is then empty, so that fixing the input and rerunning the same command just works.
+
+    ``keep``: run files that were there before this run started (never removed). Any offline wandb run
+    the failed build started is finished first, so its service writes nothing into a removed folder.
+    """
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()
+    for name in earlier_run_files(run_dir, ignore=keep):
+        path = run_dir / name
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    lock.release(remove=True)
 
 
 def explicit_run_dir(overrides: Sequence[str]) -> Path | None:

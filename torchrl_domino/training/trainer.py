@@ -157,3 +157,8 @@ class Trainer:
     def summary(self) -> dict[str, Any]:
         """The counters that ``results.json`` records."""
         return dict(self.counters.__dict__)
+
+    def compute_dtypes(self) -> dict[str, str]:
+        """The dtype each part computes in and why (``{"planner": "auto: float32, this CPU has no native
+        bf16"}``), for the run header and ``results.json``; empty where the trainer chooses none."""
+        return {}

@@ -2,7 +2,8 @@
 # A reduced budget for 2 CPU cores: minutes on Pendulum-m-l (2 min 44 s with encoder=mlp alone; about 11
 # min with the default set encoder beside another job: README.md, docs/results.md).
 # Fewer iterations, trajectories and epochs (with a larger learning rate to match), shorter and smaller
-# CEM rounds in bfloat16, and two train settings evaluated beside all the test settings.
+# CEM rounds (in the planner's compute_dtype: auto), and two train settings evaluated beside all the test
+# settings.
 algo:
   iterations: 3
   trajectories_per_iteration: 4
@@ -16,4 +17,3 @@ planner:
   population: 100
   num_elites: 20
   iterations: 3
-  compute_dtype: bfloat16

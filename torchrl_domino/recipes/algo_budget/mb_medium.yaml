@@ -1,6 +1,6 @@
 # @package _global_
 # A medium budget for 2 CPU cores (docs/results.md has the timings): 5 iterations x 6 trajectories of
-# 200 steps, 20 epochs with Adam 1e-3, CEM over a horizon of 20 in bfloat16, and 4 train settings
+# 200 steps, 20 epochs with Adam 1e-3, CEM over a horizon of 20 (compute_dtype: auto), and 4 train settings
 # evaluated beside all the test settings.
 algo:
   iterations: 5
@@ -15,4 +15,3 @@ planner:
   population: 100
   num_elites: 20
   iterations: 3
-  compute_dtype: bfloat16

@@ -14,4 +14,5 @@ init_var: 0.25
 num_particles: null    # null: 1, or 20 for an ensemble
 adaptive: true         # pick the head with the lowest error over the recent history (T-MCL)
 adaptive_window: null  # null: the whole history
-compute_dtype: null    # "bfloat16": rollouts in bf16 (faster on CPUs with bf16 matmuls; docs/performance.md)
+compute_dtype: auto    # bf16 where the device runs it natively (AVX512-BF16, AMX, CUDA), else float32;
+                       # bfloat16 / float32 force one (torchrl_domino.compute_dtype, docs/performance.md)

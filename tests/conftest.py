@@ -31,6 +31,26 @@ from torchrl_domino.training import checkpoint_path
 
 SMOKE = ("budget=smoke", "logger=csv", "progress=false")
 
+# Under pytest-xdist (``./run test`` runs a worker per core) each worker and every training run it starts
+# gets one torch/OpenMP thread: workers × torch's default threads oversubscribe the cores, and OpenMP's
+# spin-waiting then made the suite slower than one process (measured on 2 cores: > 12 min unfinished
+# against 9 min with one thread each).
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ["OMP_NUM_THREADS"] = "1"
+    torch.set_num_threads(1)
+
+# The files that take longest, run first: a worker runs whole files (``--dist loadfile``) in collection
+# order, so a long file collected last would leave the other workers idle at the end.
+LONGEST_FIRST = ("test_train.py", "test_sweeps.py", "test_pearl.py", "test_ppo.py", "test_learning.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        name = item.path.name
+        return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: the order inside a file, and of the other files, stays
+
 
 @pytest.fixture(autouse=True)
 def _run_in_a_temporary_directory(tmp_path, monkeypatch):

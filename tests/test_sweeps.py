@@ -1,6 +1,7 @@
 """Multirun sweeps on real launchers: joblib (the default), submitit_local (the Slurm path) and Ray on a local
-runtime. Each smoke sweep runs two seeds; a rerun of the same command skips both, and a killed run
-resumes from its checkpoint."""
+runtime. The default launcher's sweep runs two seeds side by side (one row of the report), the others one
+run each (what they add is the launch); a rerun of the same command skips what finished, and a killed
+run resumes from its checkpoint."""
 
 from __future__ import annotations
 
@@ -16,16 +17,23 @@ import pytest
 from torchrl_domino.report import find_runs, report
 from torchrl_domino.training.config_checks import ConfigError, check_sweep
 
-SWEEP = ["-m", "budget=smoke", "logger=csv", "progress=false", "seed=0,1"]
-RUN_NAMES = ["budget=smoke,seed=0", "budget=smoke,seed=1"]
+SWEEP = ["-m", "budget=smoke", "logger=csv", "progress=false"]
+SEEDS = {2: "seed=0,1", 1: "seed=0"}
 
 
-def sweep(sweep_dir: Path, *overrides: str, timeout: int = 600) -> subprocess.CompletedProcess:
+def run_names(seeds: int) -> list[str]:
+    return [f"budget=smoke,seed={seed}" for seed in range(seeds)]
+
+
+def sweep(
+    sweep_dir: Path, *overrides: str, seeds: int = 2, timeout: int = 600
+) -> subprocess.CompletedProcess:
     command = [
         sys.executable,
         "-m",
         "torchrl_domino.train",
         *SWEEP,
+        SEEDS[seeds],
         f"hydra.sweep.dir={sweep_dir}",
         *overrides,
     ]
@@ -34,20 +42,21 @@ def sweep(sweep_dir: Path, *overrides: str, timeout: int = 600) -> subprocess.Co
     return done
 
 
-def check_runs_and_rerun(sweep_dir: Path, *overrides: str) -> None:
-    """Both runs have their own directory with results.json and the config; a rerun skips them."""
-    for name in RUN_NAMES:
+def check_runs_and_rerun(sweep_dir: Path, *overrides: str, seeds: int = 2) -> None:
+    """Each run has its own directory with results.json and the config; a rerun skips them."""
+    names = run_names(seeds)
+    for name in names:
         run_dir = sweep_dir / name
         assert (run_dir / "results.json").is_file() and (run_dir / ".hydra" / "config.yaml").is_file()
         assert f"seed: {name[-1]}" in (run_dir / ".hydra" / "config.yaml").read_text()
-    written = {name: (sweep_dir / name / "results.json").stat().st_mtime_ns for name in RUN_NAMES}
-    sweep(sweep_dir, *overrides)
-    for name in RUN_NAMES:  # the job's log: submitit and Ray keep the jobs' stdout apart from ours
+    written = {name: (sweep_dir / name / "results.json").stat().st_mtime_ns for name in names}
+    sweep(sweep_dir, *overrides, seeds=seeds)
+    for name in names:  # the job's log: submitit and Ray keep the jobs' stdout apart from ours
         log = (sweep_dir / name / "train.log").read_text()
         assert f"run directory: {sweep_dir / name} (finished: results.json exists; skipped)" in log
         assert (sweep_dir / name / "results.json").stat().st_mtime_ns == written[name]
     lines = report(find_runs([sweep_dir])).splitlines()
-    assert len(lines) == 3 and lines[2].startswith("| pendulum_m_l | DOMINO | 2 | ")  # both seeds, one row
+    assert len(lines) == 3 and lines[2].startswith(f"| pendulum_m_l | DOMINO | {seeds} | ")  # seeds: one row
 
 
 def test_a_joblib_sweep_gives_each_run_its_directory_and_a_rerun_skips_them(tmp_path):
@@ -57,9 +66,10 @@ def test_a_joblib_sweep_gives_each_run_its_directory_and_a_rerun_skips_them(tmp_
 
 
 def test_the_slurm_path_runs_through_submitit_local(tmp_path):
-    sweep(tmp_path, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    overrides = ("hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    sweep(tmp_path, *overrides, seeds=1)
     assert (tmp_path / ".submitit").is_dir()  # submitit's own job folders
-    check_runs_and_rerun(tmp_path, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
+    check_runs_and_rerun(tmp_path, *overrides, seeds=1)
 
 
 def _free_port() -> int:
@@ -90,8 +100,8 @@ def ray_head(monkeypatch):
 
 def test_a_ray_sweep_runs_on_a_running_ray_cluster(tmp_path, ray_head):
     overrides = ("hydra/launcher=ray", f"hydra.launcher.address={ray_head}")
-    sweep(tmp_path / "sweep", *overrides)
-    check_runs_and_rerun(tmp_path / "sweep", *overrides)
+    sweep(tmp_path / "sweep", *overrides, seeds=1)
+    check_runs_and_rerun(tmp_path / "sweep", *overrides, seeds=1)
 
 
 def test_a_killed_run_of_a_sweep_resumes_from_its_checkpoint_when_the_sweep_reruns(

@@ -31,13 +31,16 @@ from torchrl_domino.training import checkpoint_path
 
 SMOKE = ("budget=smoke", "logger=csv", "progress=false")
 
-# Under pytest-xdist (``./run test`` runs a worker per core) each worker and every training run it starts
-# gets one torch/OpenMP thread: workers × torch's default threads oversubscribe the cores, and OpenMP's
-# spin-waiting then made the suite slower than one process (measured on 2 cores: > 12 min unfinished
-# against 9 min with one thread each).
-if os.environ.get("PYTEST_XDIST_WORKER"):
-    os.environ["OMP_NUM_THREADS"] = "1"
-    torch.set_num_threads(1)
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (``./run test`` runs a worker per core), each worker and every training run it
+    starts gets one OpenMP thread, set before the workers start so that their torch starts with it:
+    workers × torch's default threads oversubscribe the cores, and OpenMP's spin-waiting then makes the
+    suite slower than one process. Measured on 2 cores: 9 min with the variable set before start, 19.5
+    min with ``torch.set_num_threads(1)`` called inside each worker instead."""
+    if getattr(config.option, "numprocesses", None):
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 
 # The files that take longest, run first: a worker runs whole files (``--dist loadfile``) in collection
 # order, so a long file collected last would leave the other workers idle at the end.

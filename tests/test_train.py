@@ -154,8 +154,14 @@ ENVS = ["pendulum_m_l", "cartpole_swingup_f_l", "halfcheetah_m_d", "ant_m_d", "s
         "hopper_m_d", "crippled_ant_m_d", "crippled_halfcheetah_m_d"]  # fmt: skip
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("env", ENVS)
+# Seed 0 on every env; seeds 1 and 2 on one classic and one MuJoCo env (each run is a full in-process
+# smoke run: all 24 pairs cost about 100 s of the suite).
+ENV_SEEDS = [(env, 0) for env in ENVS] + [
+    (env, seed) for env in ("pendulum_m_l", "halfcheetah_m_d") for seed in (1, 2)
+]
+
+
+@pytest.mark.parametrize(("env", "seed"), ENV_SEEDS)
 def test_the_smoke_budget_runs_on_every_env(env, seed, tmp_path):
     """Seed 0 used to draw one setting in both workers on four MuJoCo envs: no negatives, a crash."""
     cfg = compose_config(["budget=smoke", "logger=none", "progress=false", f"env={env}", f"seed={seed}"])
@@ -212,29 +218,36 @@ def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(
     assert (copy / "notes.txt").read_text() == "mine"  # and nothing else was touched
 
 
-def test_every_recipe_composes_with_every_env():
-    for recipe in group_options("recipe"):
-        if recipe == "pearl":
-            continue  # tests/test_pearl.py composes it with every env
+def _recipe_env_pairs() -> list[tuple[str, str]]:
+    """Every recipe with a 0.5M-step classic env and a 5M-step MuJoCo one, and every env with one
+    model-based and one model-free recipe (all 20 × 9 pairs took 40 s of the suite; a recipe and an env
+    meet only in the budget's per-env values, which these pairs cover)."""
+    recipes = [recipe for recipe in group_options("recipe") if recipe != "pearl"]  # test_pearl.py's
+    pairs = {(recipe, env) for recipe in recipes for env in ("pendulum_m_l", "halfcheetah_m_d")}
+    pairs |= {(recipe, env) for recipe in ("mb_domino", "ppo_domino") for env in group_options("env")}
+    return sorted(pairs)
+
+
+def test_every_recipe_and_every_env_compose():
+    for recipe, env in _recipe_env_pairs():
         algo, _, method = recipe.partition("_")
         method, noadapt, _ = method.partition("_noadapt")  # mb_<method>_noadapt: without head selection
-        for env in group_options("env"):
-            cfg = compose_config([f"recipe={recipe}", f"env={env}"])
-            if algo == "mb":
-                assert cfg.loss.preset == method
-                assert cfg.planner.adaptive is not (bool(noadapt) or method == "ria")
-                assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
-                assert cfg.env.episode_len == 200  # App. D.1's trajectories
-            else:
-                # full episodes, as Table 1 reports them
-                assert cfg.env.episode_len == gym.spec(cfg.env.env_id).max_episode_steps
-                assert cfg.algo._target_.endswith("PPOTrainer")
-                frames = 500_000 if env in ("pendulum_m_l", "cartpole_swingup_f_l") else 5_000_000
-                assert cfg.algo.total_frames == frames  # App. D.2, through the resolver
-                assert (cfg.algo.rollout_len, cfg.algo.epochs, cfg.algo.minibatches) == (200, 8, 4)
-                assert cfg.encoder.get("source", "pretrain") == ("none" if method == "none" else "pretrain")
-            if method == "oracle":
-                assert cfg.encoder._target_.endswith("OracleContextEncoder")
+        cfg = compose_config([f"recipe={recipe}", f"env={env}"])
+        if algo == "mb":
+            assert cfg.loss.preset == method
+            assert cfg.planner.adaptive is not (bool(noadapt) or method == "ria")
+            assert (cfg.algo.iterations, cfg.algo.epochs, cfg.planner.population) == (10, 50, 200)
+            assert cfg.env.episode_len == 200  # App. D.1's trajectories
+        else:
+            # full episodes, as Table 1 reports them
+            assert cfg.env.episode_len == gym.spec(cfg.env.env_id).max_episode_steps
+            assert cfg.algo._target_.endswith("PPOTrainer")
+            frames = 500_000 if env in ("pendulum_m_l", "cartpole_swingup_f_l") else 5_000_000
+            assert cfg.algo.total_frames == frames  # App. D.2, through the resolver
+            assert (cfg.algo.rollout_len, cfg.algo.epochs, cfg.algo.minibatches) == (200, 8, 4)
+            assert cfg.encoder.get("source", "pretrain") == ("none" if method == "none" else "pretrain")
+        if method == "oracle":
+            assert cfg.encoder._target_.endswith("OracleContextEncoder")
 
 
 @pytest.mark.parametrize("algo", ["mb", "ppo"])

@@ -1,6 +1,6 @@
 # @package _global_
-# A reduced budget for 2 CPU cores: minutes on Pendulum-m-l (2 min 44 s with encoder=mlp alone; about 11
-# min with the default set encoder beside another job: README.md, docs/results.md).
+# A reduced budget for 2 CPU cores: minutes on Pendulum-m-l (the default set encoder, alone: 2 min 20 s on
+# an AVX-512 + bf16 CPU, 4 min with AVX2 only; README.md, docs/performance.md).
 # Fewer iterations, trajectories and epochs (with a larger learning rate to match), shorter and smaller
 # CEM rounds (in the planner's compute_dtype: auto), and two train settings evaluated beside all the test
 # settings.

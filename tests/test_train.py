@@ -35,7 +35,7 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_
     assert lines[-1] == f"run directory: {run_dir} (table.txt, results.json, train.log, checkpoints/)"
     machine, dtype, title = lines[1:4]  # the machine and the compute dtype, then the table's title
     assert machine.startswith("machine: ") and " | native bf16: " in machine
-    assert dtype.startswith("compute dtype: planner auto: ") and "; update float32 as asked" in dtype
+    assert dtype == "compute dtype: planner float32 as asked; update float32 as asked"  # the smoke budget's
     assert title.startswith("domino on domino_envs/Pendulum-m-l-v0, budget smoke, seed 0: 3 iterations, ")
     assert title.endswith(" s") and ", 120 frames, " in title  # the header quickstart shows
     log = (run_dir / "train.log").read_text()

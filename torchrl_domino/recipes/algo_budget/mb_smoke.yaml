@@ -19,3 +19,6 @@ planner:
   population: 16
   num_elites: 4
   iterations: 2
+  # float32 even where bf16 is native: at these tiny sizes bf16's conversions cost more than its matmuls
+  # save (13 smoke-run tests: 26 s in float32, 42 s in bf16 on the AVX-512 + bf16 machine, 2026-12-21)
+  compute_dtype: float32

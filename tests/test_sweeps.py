@@ -18,7 +18,6 @@ from torchrl_domino.report import find_runs, report
 from torchrl_domino.training.config_checks import ConfigError, check_sweep
 
 SWEEP = ["-m", "budget=smoke", "logger=csv", "progress=false"]
-SEEDS = {2: "seed=0,1", 1: "seed=0"}
 
 
 def run_names(seeds: int) -> list[str]:
@@ -33,7 +32,7 @@ def sweep(
         "-m",
         "torchrl_domino.train",
         *SWEEP,
-        SEEDS[seeds],
+        f"seed={','.join(str(seed) for seed in range(seeds))}",
         f"hydra.sweep.dir={sweep_dir}",
         *overrides,
     ]

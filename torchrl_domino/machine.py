@@ -8,7 +8,7 @@ than float32. So every timing carries the machine it came from (:func:`machine_i
 
 :func:`bf16_support` trusts no flag alone: the CPU's flags say what the silicon has, not what torch's
 kernels use (``ONEDNN_MAX_CPU_ISA`` or a hypervisor can hide it), so a yes is confirmed by timing one
-bf16 matmul against float32 (a few milliseconds, once per process and device).
+bf16 matmul against float32 (tens of milliseconds, once per process and device).
 """
 
 from __future__ import annotations
@@ -75,8 +75,8 @@ def bf16_matmul_slowdown(device: torch.device | str = "cpu", repeats: int = _PRO
 
     The two are timed interleaved, ``repeats`` times each after a warm-up round (oneDNN builds its
     kernel on the first call), and the best of each is kept: a busy machine (two runs side by side)
-    delays some repeats, rarely all of them. About 5 ms where bf16 is native; where it is emulated the
-    probe stops after 3 rounds that leave no doubt (~30 ms).
+    delays some repeats, rarely all of them. Measured: 14 ms where bf16 is native; where it is emulated the
+    probe stops after 3 rounds that leave no doubt (~90 ms, warm-up included).
     """
     device = torch.device(device)
     gen = torch.Generator().manual_seed(0)

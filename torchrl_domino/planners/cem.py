@@ -129,7 +129,6 @@ class ContextCEMPlanner(TensorDictModuleBase):
         self.num_particles = num_particles or (20 if ensemble_size > 1 else 1)
         self.adaptive, self.adaptive_window = adaptive, adaptive_window
         self.compute_choice = resolve_compute_dtype(compute_dtype, module_device(dynamics))
-        self.compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
         self.generator = generator
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)
@@ -181,17 +180,18 @@ class ContextCEMPlanner(TensorDictModuleBase):
 
     def plan(self, obs: Tensor, context: Tensor | None, heads: Tensor | None, mean: Tensor) -> Tensor:
         """Runs the CEM iterations from ``mean [B, T, a]``; returns the final mean ``[B, T, a]``."""
+        compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
         step_fn = model_step(
             self.dynamics,
             context,
             heads,
             mean.shape[0],
             self.num_particles,
-            self.compute_dtype,
+            compute_dtype,
             self.generator,
         )
         objective = rollout_objective(
-            obs, step_fn, self.reward_fn, self.done_fn, self.num_particles, self.compute_dtype
+            obs, step_fn, self.reward_fn, self.done_fn, self.num_particles, compute_dtype
         )
         return cem_optimize(
             objective,

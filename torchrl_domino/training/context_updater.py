@@ -47,7 +47,6 @@ class ContextModelUpdater:
     ) -> None:
         self.model = model
         self.compute_choice = resolve_compute_dtype(compute_dtype, module_device(model.dynamics))
-        self.compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
         infonce = model.loss.infonce_loss
         relation = model.loss.relation_loss
         encoder_modules = (
@@ -64,6 +63,11 @@ class ContextModelUpdater:
         self._context_params = (
             [] if model.context_encoder is None else list(model.context_encoder.parameters())
         )
+
+    @property
+    def compute_dtype(self) -> torch.dtype | None:
+        """The forward passes' autocast dtype; ``None``: float32, no autocast."""
+        return self.compute_choice.autocast_dtype
 
     @property
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:

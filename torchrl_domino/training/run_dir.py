@@ -184,12 +184,7 @@ def discard_unstarted_run(run_dir: Path, lock: RunLock, keep: Sequence[str] = ()
     wandb = sys.modules.get("wandb")
     if wandb is not None and getattr(wandb, "run", None) is not None:
         wandb.finish()
-    for name in earlier_run_files(run_dir, ignore=keep):
-        path = run_dir / name
-        if path.is_dir():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
+    _remove(run_dir, earlier_run_files(run_dir, ignore=keep))
     lock.release(remove=True)
 
 
@@ -214,7 +209,12 @@ def claim_run_dir(run_dir: Path, overwrite: bool, ignore: Sequence[str] = ()) ->
             f"hydra.run.dir={run_dir} already holds a run ({', '.join(found)}); continue it with "
             f"resume={run_dir}, pick another directory, or pass overwrite=true to replace it"
         )
-    for name in found:
+    _remove(run_dir, found)
+
+
+def _remove(run_dir: Path, names: Sequence[str]) -> None:
+    """Deletes the files and folders ``names`` of ``run_dir``."""
+    for name in names:
         path = run_dir / name
         if path.is_dir():
             shutil.rmtree(path)

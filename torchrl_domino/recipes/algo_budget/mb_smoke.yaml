@@ -20,5 +20,6 @@ planner:
   num_elites: 4
   iterations: 2
   # float32 even where bf16 is native: at these tiny sizes bf16's conversions cost more than its matmuls
-  # save (13 smoke-run tests: 26 s in float32, 42 s in bf16 on the AVX-512 + bf16 machine, 2026-12-21)
+  # save (12 smoke runs of tests/test_train.py: 26 s in float32, 42 s in bf16, AVX-512 + bf16 machine,
+  # 2026-12-21; docs/performance.md)
   compute_dtype: float32

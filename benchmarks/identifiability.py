@@ -67,6 +67,7 @@ from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
+from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.probing import (
     collect_random_episodes,
@@ -113,7 +114,9 @@ VARIANT_OPTIONS = {
     "prediction_weight": CONTRASTIVE,
     "context_temperature": CONTRASTIVE,
     "trajectory_temperature": CONTRASTIVE,
+    "negatives": CONTRASTIVE,
 }
+WORD_OPTIONS = {"negatives": check_negatives}  # options whose value is a name, checked by the loss's check
 
 
 class Run(NamedTuple):
@@ -122,7 +125,7 @@ class Run(NamedTuple):
     encoder: str
     steps: int
     seed: int
-    variant: dict[str, float]
+    variant: dict[str, float | str]
 
 
 @dataclass(frozen=True)
@@ -167,15 +170,21 @@ def with_history(data: TensorDictBase, history_len: int) -> TensorDictBase:
 # ------------------------------------------------------------------ variants
 
 
-def parse_variant(text: str) -> dict[str, float]:
+def parse_variant(text: str) -> dict[str, float | str]:
     """``"infonce_weight=0.3,history_len=30"`` -> ``{"history_len": 30, "infonce_weight": 0.3}``; ``""``
-    is the preset's defaults."""
-    variant: dict[str, float] = {}
+    is the preset's defaults; ``negatives=in_batch`` keeps its word."""
+    variant: dict[str, float | str] = {}
     for item in filter(None, text.split(",")):
         key, _, value = item.partition("=")
         if key not in VARIANT_OPTIONS:
             allowed = ", ".join(VARIANT_OPTIONS)
             raise SystemExit(f"error: --variants option {key!r} is not allowed; choose from {allowed}")
+        if key in WORD_OPTIONS:
+            try:
+                variant[key] = WORD_OPTIONS[key](value)
+            except ValueError as error:
+                raise SystemExit(f"error: --variants {item!r}: {error}") from None
+            continue
         try:
             variant[key] = float(value) if key.endswith(("weight", "temperature")) else int(value)
         except ValueError:
@@ -183,18 +192,20 @@ def parse_variant(text: str) -> dict[str, float]:
     return dict(sorted(variant.items()))
 
 
-def variant_name(variant: dict[str, float]) -> str:
-    return ",".join(f"{key}={value:g}" for key, value in variant.items())
+def variant_name(variant: dict[str, float | str]) -> str:
+    return ",".join(
+        f"{key}={value if isinstance(value, str) else format(value, 'g')}" for key, value in variant.items()
+    )
 
 
-def applies(variant: dict[str, float], method: str) -> bool:
+def applies(variant: dict[str, float | str], method: str) -> bool:
     return all(method in VARIANT_OPTIONS[key] for key in variant)
 
 
 # ------------------------------------------------------------------ models
 
 
-def build(method: str, encoder: str, env_id: str, variant: dict[str, float]) -> ContextModel:
+def build(method: str, encoder: str, env_id: str, variant: dict[str, float | str]) -> ContextModel:
     info = env_info(env_id)
     history_len = int(variant.get("history_len", HISTORY_LEN))
     not_loss = ("history_len", "min_history", "episodes_per_setting")
@@ -243,6 +254,7 @@ def train(
         batch_size=128,
         drop_short_trajectories=True,
         contrastive=model.loss.infonce_loss is not None,
+        draw_negatives=model.loss.reads_sampled_negatives,
         min_history=min_history,
         generator=torch.Generator().manual_seed(seed),
     )

@@ -29,11 +29,12 @@ The last line is ``ratio_vs_plain=<plain ms / ours ms>`` for the recipes' defaul
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import math
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import partial
 
 import torch
@@ -50,10 +51,13 @@ from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.modules.history_bodies import FlatHistoryBody, SetHistoryBody
 from torchrl_domino.objectives import ContextModel, build_context_model
+from torchrl_domino.objectives.cross_estimators import floored
+from torchrl_domino.objectives.sub_batches import encode_sub_batches
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
 from torchrl_domino.training.envs import env_info
 
 BATCH, NEGATIVES, HISTORY, FUTURE, LR = 128, 15, 10, 5, 1e-4
+FORMS = ("sampled", "in_batch")  # DecomposedInfoNCELoss(negatives=): the paper's (today's) and the new
 TRAJECTORIES, STEPS = 20, 200
 
 
@@ -95,6 +99,8 @@ def raw_batch(batch: TensorDictBase) -> dict[str, Tensor]:
         sub = batch if key == keys.HISTORY else batch.get(key)
         out[name] = sub.get(keys.HISTORY)
         out[f"{name}_mask"] = sub.get(keys.HISTORY_MASK)
+    out["setting"], out["traj"] = batch.get(keys.SETTING_ID), batch.get(keys.TRAJ_IDS)
+    out["positive_setting"] = batch.get((keys.POSITIVE, keys.SETTING_ID))
     window = batch.get(keys.WINDOW)
     out["obs"] = window.get(keys.OBSERVATION)
     out["action"] = window.get(keys.ACTION)
@@ -148,10 +154,23 @@ def _info_nce(query: Tensor, positive: Tensor, negatives: Tensor, temperature: f
     return logits[..., 0] - torch.logsumexp(logits, dim=-1) + math.log(candidates.shape[-2])
 
 
+def _in_batch_info_nce(
+    query: Tensor, positive: Tensor, pool: Tensor, is_negative: Tensor, temperature: float
+) -> Tensor:
+    """``[*, B]``: row b's positive against the pool's rows b' with ``is_negative[b, b']``."""
+    query = F.normalize(query, dim=-1)
+    positive_logit = (query * F.normalize(positive, dim=-1)).sum(-1) / temperature
+    logits = query @ F.normalize(pool, dim=-1).transpose(-2, -1) / temperature
+    logits = logits.masked_fill(~is_negative, float("-inf"))
+    lse = torch.logsumexp(torch.cat([positive_logit.unsqueeze(-1), logits], dim=-1), dim=-1)
+    return positive_logit - lse + (1 + is_negative.sum(-1)).log()
+
+
 class PlainStep:
     """The same update, written out on raw tensors over a copy of ``model``'s parameters."""
 
     def __init__(self, model: ContextModel) -> None:
+        self.in_batch = not model.loss.infonce_loss.reads_sampled_negatives
         model = copy.deepcopy(model)
         self.encoder = model.context_encoder.module
         self.num_contexts, self.context_dim = self.encoder.num_contexts, self.encoder.context_dim
@@ -170,6 +189,25 @@ class PlainStep:
         return self.g(history, mask).unflatten(-1, (self.num_contexts, self.context_dim))
 
     def infonce(self, b: dict[str, Tensor]) -> Tensor:
+        return self.in_batch_infonce(b) if self.in_batch else self.sampled_infonce(b)
+
+    def in_batch_infonce(self, b: dict[str, Tensor]) -> Tensor:
+        """Both terms with the other anchors' positives / contexts as negatives (``in_batch``)."""
+        context = self.context(b["history"], b["history_mask"]).transpose(0, 1)  # [N, B, m]
+        positive = self.h(b["positive"], b["positive_mask"])  # [B, m]
+        eye = torch.eye(positive.shape[0], dtype=torch.bool)
+        other_setting = (b["setting"].unsqueeze(1) != b["positive_setting"].unsqueeze(0)) & ~eye
+        trajectory = _in_batch_info_nce(context, positive, positive, other_setting, self.tau_t)  # [N, B]
+        same = self.context(b["same"], b["same_mask"]).transpose(0, 1)  # [N, B, m]
+        other_episode = (b["traj"].unsqueeze(1) != b["traj"].unsqueeze(0)) & ~eye
+        n = context.shape[0]
+        cross = _in_batch_info_nce(
+            context.unsqueeze(1), same.unsqueeze(0), context.unsqueeze(0), other_episode, self.tau_c
+        ).permute(2, 0, 1) * ~torch.eye(n, dtype=torch.bool)  # [B, N, N]
+        cross = cross * (cross.detach().mean(0) > 0)  # the floor
+        return (-trajectory.sum(0) + cross.sum((-2, -1))).mean()
+
+    def sampled_infonce(self, b: dict[str, Tensor]) -> Tensor:
         context = self.context(b["history"], b["history_mask"])  # [B, N, m]
         batch, n, m = context.shape
         positive = self.h(b["positive"], b["positive_mask"])  # [B, m]
@@ -220,22 +258,30 @@ class PlainStep:
 
 # ---------------------------------------------------------------------------------------------- run
 def build(
-    env: str, encoder: str, seed: int, trajectories: int = TRAJECTORIES
+    env: str, encoder: str, seed: int, trajectories: int = TRAJECTORIES, negatives: str = "sampled"
 ) -> tuple[ContextModel, ContextBatchSampler]:
+    """The DOMINO model (the same initial weights for either ``negatives`` form) and a sampler."""
     info = env_info(f"domino_envs/{env}")
     torch.manual_seed(seed)
     factory = partial(ContextEncoder, history_len=HISTORY, context_dim=10, architecture=encoder)
     num_confounders = len(info.confounder_space.names)
     model = build_context_model(
-        "domino", info.obs_dim, info.act_dim, num_confounders, encoder_factory=factory
+        "domino",
+        info.obs_dim,
+        info.act_dim,
+        num_confounders,
+        encoder_factory=factory,
+        negatives=negatives,
     )
     buffer = replay_buffer(info.obs_dim, info.act_dim, num_confounders, seed, trajectories)
     fit_normalizers(model, buffer[: len(buffer)], HISTORY)
     return model, paper_sampler(buffer, seed)
 
 
-def paper_sampler(buffer: TensorDictReplayBuffer, seed: int) -> ContextBatchSampler:
-    """Paper-sized DOMINO batches from ``buffer``."""
+def paper_sampler(
+    buffer: TensorDictReplayBuffer, seed: int, draw_negatives: bool = True
+) -> ContextBatchSampler:
+    """Paper-sized DOMINO batches from ``buffer`` (``draw_negatives=False``: what ``in_batch`` reads)."""
     return ContextBatchSampler(
         buffer,
         history_len=HISTORY,
@@ -243,6 +289,7 @@ def paper_sampler(buffer: TensorDictReplayBuffer, seed: int) -> ContextBatchSamp
         num_negatives=NEGATIVES,
         batch_size=BATCH,
         generator=torch.Generator().manual_seed(seed),
+        draw_negatives=draw_negatives,
     )
 
 
@@ -267,21 +314,25 @@ def timed(fn: Callable[[], object]) -> float:
 def measure(
     env: str, encoder: str, rounds: int, warmup: int, seed: int, trajectories: int, bf16: bool
 ) -> dict[str, float]:
-    model, sampler = build(env, encoder, seed, trajectories)
-    plain = PlainStep(model)
-    gap = check_agreement(model, plain, sampler.sample())
-    print(f"[{encoder}] ours and plain losses from the same weights differ by at most {gap:.2e}")
-    if gap > 1e-3:
-        raise SystemExit(f"the plain step does not compute our losses (gap {gap:.3g}): fix the benchmark")
-    ours = ContextModelUpdater(model, LR)
-    # each contender takes (tensordict batch, raw tensors) and uses the one it is written for
-    contenders: dict[str, Callable[[TensorDictBase, dict[str, Tensor]], object]] = {
-        "ours fp32": lambda batch, raw: ours.step(batch),
-        "plain fp32": lambda batch, raw: plain.step(raw),
-    }
+    """Median ms a step of every contender, interleaved on the same (fully drawn) batches."""
+    models = {form: build(env, encoder, seed, trajectories, form) for form in FORMS}
+    sampler = models["sampled"][1]
+    contenders: dict[str, Callable[[TensorDictBase, dict[str, Tensor]], object]] = {}
+    first = sampler.sample()
+    for form, (model, _) in models.items():
+        plain = PlainStep(model)
+        gap = check_agreement(model, plain, first)
+        print(f"[{encoder}, {form}] ours and plain losses from the same weights differ by at most {gap:.2e}")
+        if gap > 1e-3:
+            raise SystemExit(f"the plain step does not compute our losses (gap {gap:.3g}): fix the benchmark")
+        updater = ContextModelUpdater(model, LR)
+        # each contender takes (tensordict batch, raw tensors) and uses the one it is written for
+        contenders[f"{form} ours"] = lambda batch, raw, updater=updater: updater.step(batch)
+        contenders[f"{form} plain"] = lambda batch, raw, plain=plain: plain.step(raw)
     if bf16:  # only where bf16 is native: elsewhere it would time torch's emulation
-        ours_bf16 = ContextModelUpdater(copy.deepcopy(model), LR, compute_dtype="bfloat16")
-        contenders["ours bf16"] = lambda batch, raw: ours_bf16.step(batch)
+        model = copy.deepcopy(models["in_batch"][0])
+        ours_bf16 = ContextModelUpdater(model, LR, compute_dtype="bfloat16")
+        contenders["in_batch ours bf16"] = lambda batch, raw: ours_bf16.step(batch)
     times: dict[str, list[float]] = {name: [] for name in contenders}
     for i in range(warmup + rounds):
         batch = sampler.sample()
@@ -291,6 +342,99 @@ def measure(
             if i >= warmup:
                 times[name].append(elapsed)
     return {name: statistics.median(values) * 1e3 for name, values in times.items()}
+
+
+class PhaseClock:
+    """``with clock("name"):`` adds the block's wall time to the phase's list (when ``clock.on``)."""
+
+    def __init__(self) -> None:
+        self.times: dict[str, list[float]] = {}
+        self.on = False
+
+    @contextlib.contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        yield
+        if self.on:
+            self.times.setdefault(name, []).append(time.perf_counter() - start)
+
+    def medians(self) -> dict[str, float]:
+        return {name: statistics.median(values) * 1e3 for name, values in self.times.items()}
+
+
+def profiled_step(
+    model: ContextModel, updater: ContextModelUpdater, sampler: ContextBatchSampler, clock: PhaseClock
+) -> None:
+    """One step of ``updater`` taken apart into its phases, each timed by ``clock`` (the same math)."""
+    loss, infonce = model.loss, model.loss.infonce_loss
+    sampled = infonce.reads_sampled_negatives
+    with clock("sampling"):
+        batch = sampler.sample()
+    g_names = ["anchor", keys.SAME_EPISODE, *([keys.OTHER_EPISODES] if sampled else [])]
+    h_names = [keys.POSITIVE, *([keys.NEGATIVES] if sampled else [])]
+    with clock("g_φ forward"):
+        subs = {name: batch if name == "anchor" else batch.get(name) for name in g_names}
+        context, same, *others = encode_sub_batches(infonce.context_encoder, subs)
+    with clock("h_w forward"):
+        positive, *negatives = encode_sub_batches(
+            infonce.trajectory_encoder, {name: batch.get(name) for name in h_names}
+        )
+    with clock("InfoNCE math"):
+        if sampled:
+            trajectory = infonce.trajectory_terms(context, positive, negatives[0])
+            cross = infonce.cross_terms(context, same, others[0])
+        else:
+            setting = batch.get(keys.SETTING_ID).unsqueeze(1)
+            other_setting = setting != batch.get((keys.POSITIVE, keys.SETTING_ID)).unsqueeze(0)
+            trajectory = infonce.in_batch_trajectory_terms(context, positive, other_setting)
+            traj = batch.get(keys.TRAJ_IDS)
+            cross = infonce.in_batch_cross_terms(context, same, traj.unsqueeze(1) != traj.unsqueeze(0))
+        value = (-trajectory.sum(-1) + floored(cross).sum((-2, -1))).mean()
+    updater.encoder_optimizer.zero_grad()
+    with clock("InfoNCE backward"):
+        value.backward()
+    with clock("Adam (encoders)"):
+        updater.encoder_optimizer.step()
+    with clock("L_pred forward (g_φ, dynamics)"):
+        prediction = loss.prediction_terms(batch)["loss_prediction"]
+    for optimizer in updater.optimizers.values():
+        optimizer.zero_grad()
+    with clock("L_pred backward"):
+        prediction.backward()
+    with clock("Adam (encoders, dynamics)"):
+        for optimizer in updater.optimizers.values():
+            optimizer.step()
+
+
+def profile_phases(
+    env: str, encoder: str, negatives: str, rounds: int, warmup: int, seed: int, trajectories: int
+) -> dict[str, float]:
+    """Median ms of each phase of one step in Algorithm 1's order (``--profile``): the sampler's draw
+    (of what ``negatives`` reads), g_φ's and h_w's forward passes on the InfoNCE batch, the InfoNCE
+    math, its backward, Adam on the encoders, then L_pred's forward (g_φ again and the dynamics),
+    backward and Adam on both."""
+    model, sampler = build(env, encoder, seed, trajectories, negatives)
+    sampler = paper_sampler(sampler.replay_buffer, seed, draw_negatives=negatives == "sampled")
+    updater, clock = ContextModelUpdater(model, LR), PhaseClock()
+    for i in range(warmup + rounds):
+        clock.on = i >= warmup
+        profiled_step(model, updater, sampler, clock)
+    return clock.medians()
+
+
+def print_profile(args: argparse.Namespace) -> None:
+    for encoder in args.encoders:
+        table = {
+            form: profile_phases(
+                args.env, encoder, form, args.rounds, args.warmup, args.seed, args.trajectories
+            )
+            for form in FORMS
+        }
+        print(f"\nphases of one step, {encoder} encoder, median ms ({args.rounds} rounds):")
+        print(f"{'phase':<34}" + "".join(f"{form:>10}" for form in FORMS))
+        for name in table["sampled"]:
+            print(f"{name:<34}" + "".join(f"{table[form][name]:10.1f}" for form in FORMS))
+        print(f"{'sum':<34}" + "".join(f"{sum(table[form].values()):10.1f}" for form in FORMS))
 
 
 def slot_reuse(seed: int) -> None:
@@ -339,6 +483,7 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="10 rounds, 2 warm-up steps")
     parser.add_argument("--slot-reuse", action="store_true", help="only count repeated history slots")
+    parser.add_argument("--profile", action="store_true", help="also time each phase of a step, both forms")
     args = parser.parse_args()
     if args.slot_reuse:
         slot_reuse(args.seed)
@@ -351,30 +496,36 @@ def main() -> None:
     auto = resolve_compute_dtype("auto")
     bf16 = auto.dtype == torch.bfloat16
     if not bf16:
-        print(f"# ours bf16 skipped: {auto.reason}")
+        print(f"# in_batch ours bf16 skipped: {auto.reason}")
     print(
         f"{args.env}: batch {BATCH}, K-1 = {NEGATIVES}, H = {HISTORY}, H_future = {FUTURE}; "
         f"{args.trajectories} x {STEPS} stored steps; {args.rounds} rounds; "
         f"torch threads {torch.get_num_threads()}"
     )
+    if args.profile:
+        print_profile(args)
     results = {
         encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed, args.trajectories, bf16)
         for encoder in args.encoders
     }
-    print(f"{'encoder':<8} {'contender':<11} {'ms/step':>8} {'steps/s':>8}")
+    print(f"{'encoder':<8} {'contender':<19} {'ms/step':>8} {'steps/s':>8}")
     for encoder, row in results.items():
         for name, ms in row.items():
-            print(f"{encoder:<8} {name:<11} {ms:8.1f} {1e3 / ms:8.1f}")
+            print(f"{encoder:<8} {name:<19} {ms:8.1f} {1e3 / ms:8.1f}")
     for encoder, row in results.items():
-        bf16_ratio = f"  bf16: {row['plain fp32'] / row['ours bf16']:.3f}" if bf16 else ""
-        print(f"ratio_vs_plain[{encoder}]={row['plain fp32'] / row['ours fp32']:.3f}{bf16_ratio}")
+        for form in FORMS:
+            print(f"ratio_vs_plain[{encoder}, {form}]={row[f'{form} plain'] / row[f'{form} ours']:.3f}")
+        print(f"ratio_vs_today[{encoder}]={row['sampled ours'] / row['in_batch ours']:.3f}")
     default = "set" if "set" in results else next(iter(results))
     row = results[default]
     if bf16:
-        print(f"ratio_bf16_vs_plain={row['plain fp32'] / row['ours bf16']:.3f}  ({default})")
+        ratio = row["in_batch ours"] / row["in_batch ours bf16"]
+        print(f"ratio_bf16_vs_fp32={ratio:.3f}  ({default}, in_batch)")
     else:
-        print(f"ratio_bf16_vs_plain skipped ({auto.reason})")
-    print(f"ratio_vs_plain={row['plain fp32'] / row['ours fp32']:.3f}")
+        print(f"ratio_bf16_vs_fp32 skipped ({auto.reason})")
+    worst = min(row[f"{form} plain"] / row[f"{form} ours"] for form in FORMS)
+    print(f"ratio_vs_plain={worst:.3f}  ({default}, the lower of the two forms)")
+    print(f"ratio_vs_today={row['sampled ours'] / row['in_batch ours']:.3f}  ({default}: sampled / in_batch)")
 
 
 if __name__ == "__main__":

@@ -60,6 +60,16 @@ def test_identifiability_variants_apply_where_they_mean_something_and_name_their
     assert paths == names
     with pytest.raises(SystemExit, match="'temperature' is not allowed; choose from episodes_per_setting, "):
         parse_variant("temperature=1")
+    in_batch = parse_variant("negatives=in_batch")
+    assert in_batch == {"negatives": "in_batch"}
+    args.variants, args.methods = [in_batch], ["domino", "none"]
+    assert [result_path(tmp_path, r).parent.name for r in planned_runs(args)] == [
+        "domino-set-3000-negatives=in_batch"
+    ]
+    with pytest.raises(
+        SystemExit, match="negatives='inbatch' is not allowed; choose one of sampled, in_batch"
+    ):
+        parse_variant("negatives=inbatch")
 
 
 def test_the_plain_pearl_step_moves_the_weights_as_the_trainer_does(tmp_path):

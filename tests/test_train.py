@@ -122,6 +122,14 @@ def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
             ["planner.compute_dtype=float8"],
             "planner.compute_dtype='float8' is not allowed; choose one of auto, float32, bfloat16, float16",
         ),
+        (
+            ["loss.negatives=inbatch"],
+            "loss.negatives: negatives='inbatch' is not allowed; choose one of sampled,",
+        ),
+        (
+            ["loss.cross_estimator=hsik"],
+            "loss.cross_estimator: cross_estimator='hsik' is not allowed; choose one",
+        ),
         # values only the build checks (Hydra has made the run directory by then): it is removed again
         (["budget=smoke", "algo.epochs=-3"], "epochs=-3 must be a positive int"),
         (["budget=smoke", "planner.horizon=0"], "horizon=0 must be a positive int"),

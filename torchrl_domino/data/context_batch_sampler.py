@@ -62,6 +62,8 @@ class ContextBatchSampler:
     same transition, so a set encoder may run its per-transition network once per position
     (:class:`~torchrl_domino.modules.history_bodies.SetHistoryBody`); nothing else reads them.
 
+    With ``draw_negatives=False``, ``negatives`` and ``other_episodes`` are not drawn (in-batch negatives).
+
     Each of ``positive``, ``negatives``, ``same_episode`` and ``other_episodes`` also holds
     ``setting_key`` and ``traj_key`` of the trajectory each segment came from (shapes ``[B]`` or
     ``[B, K−1]``; the sub-tensordicts have batch sizes ``[B]``, ``[B, K−1]``, ``[B]``, ``[B, K−1]``,
@@ -100,6 +102,11 @@ class ContextBatchSampler:
             ``confounders``, ``index``): no ``positive``/``negatives``/``same_episode``/
             ``other_episodes``, and no need for two settings. For presets without InfoNCE (T-MCL,
             CaDM, no context), which must not fail for want of negatives they never use.
+        draw_negatives: ``False`` draws no ``negatives`` and no ``other_episodes``: for a loss that takes
+            its negatives from the batch's other anchors
+            (:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss` with ``negatives="in_batch"``),
+            the batch then costs ``B · (H + L + H)`` gathered transitions instead of
+            ``B · (H + (1 + K−1)·L + K·H)``. Ignored with ``contrastive=False``.
 
     Raises (from :meth:`sample`, before any draw; one-line messages): ``ValueError`` for an empty or
     non-tensor storage, a missing key (also a ``KeyError``; the message lists the stored keys), a
@@ -139,6 +146,7 @@ class ContextBatchSampler:
         generator: torch.Generator | None = None,
         contrastive: bool = True,
         min_history: int = 0,
+        draw_negatives: bool = True,
     ) -> None:
         if not hasattr(replay_buffer, "storage"):
             raise ValueError(
@@ -166,6 +174,7 @@ class ContextBatchSampler:
         self.confounders_key = None if confounders_key is None else unravel_key(confounders_key)
         self.drop_short_trajectories = bool(drop_short_trajectories)
         self.contrastive = bool(contrastive)
+        self.draw_negatives = bool(draw_negatives)
         if (
             isinstance(min_history, bool)
             or not isinstance(min_history, int)
@@ -215,7 +224,7 @@ class ContextBatchSampler:
             f"batch_size={self.batch_size}, traj_key={self.traj_key!r}, "
             f"setting_key={self.setting_key!r}, "
             f"drop_short_trajectories={self.drop_short_trajectories}, contrastive={self.contrastive}, "
-            f"min_history={self.min_history})"
+            f"min_history={self.min_history}, draw_negatives={self.draw_negatives})"
         )
 
     # ------------------------------------------------------------------ trajectory index
@@ -257,6 +266,14 @@ class ContextBatchSampler:
         history_start = (t - h).clamp(min=0)  # the anchor's history and window: [history_start, t + F)
         # the draw order is part of the numerics: one seed, one batch
         pos_rows, pos_ends = draw_rules.draw_positives(table, rows, history_start, t + f, t, seg, gen)
+        if not self.draw_negatives:
+            same_ends = draw_rules.draw_same_episode(table, rows, history_start, t, h, gen)
+            requests = [(rows, t, h), (pos_rows, pos_ends, seg), (rows, same_ends, h)]
+            anchor, positive, same = gather_histories(table, requests)
+            out = self._batch(table, rows, window_pos, *anchor)
+            out[keys.POSITIVE] = self._tagged(table, [b], positive, pos_rows)
+            out[keys.SAME_EPISODE] = self._tagged(table, [b], same, rows)
+            return out
         neg_rows, neg_ends = draw_rules.draw_negatives(table, rows, k, seg, gen)
         same_ends = draw_rules.draw_same_episode(table, rows, history_start, t, h, gen)
         other_rows, other_ends = draw_rules.draw_other_episodes(table, rows, k, h, gen)

@@ -72,6 +72,13 @@ class DominoLoss(LossModule):
         """Whether a term reads the sampler's contrastive draws (``ContextBatchSampler(contrastive=)``)."""
         return self.infonce_loss is not None or self.relation_loss is not None
 
+    @property
+    def reads_sampled_negatives(self) -> bool:
+        """Whether a term reads the sampler's ``negatives``/``other_episodes``
+        (``ContextBatchSampler(draw_negatives=)``): sampled InfoNCE, and RIA's relation loss."""
+        sampled = self.infonce_loss is not None and self.infonce_loss.reads_sampled_negatives
+        return sampled or self.relation_loss is not None
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
 

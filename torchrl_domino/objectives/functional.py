@@ -51,6 +51,47 @@ def info_nce(query: Tensor, positive: Tensor, negatives: Tensor, temperature: fl
     return logits[..., 0] - torch.logsumexp(logits, dim=-1) + math.log(num_candidates)
 
 
+def in_batch_info_nce(
+    query: Tensor, positive: Tensor, pool: Tensor, is_negative: Tensor, temperature: float
+) -> Tensor:
+    """InfoNCE with the batch's other rows as negatives (SimCLR, CLIP, CURL), per sample, in nats.
+
+    Row ``b``'s candidates are its positive and every ``pool[b']`` with ``is_negative[b, b']``: instead of
+    ``K − 1`` negatives drawn for each row, the keys the batch holds anyway, so ``B`` keys are encoded
+    instead of ``B · K``. ``is_negative`` must be False where ``b'`` shares ``b``'s positive's class
+    (the same setting for ``I(c; T)``, the same episode for ``I(c_i; c_j)``): such a key is not drawn
+    from the marginal. The diagonal is never a negative. Each row's estimate is capped at
+    ``log K_b``, ``K_b = 1 + Σ_b' is_negative[b, b']``, so rows differ in their ceiling.
+
+    With ``pool[b']`` the positives and every off-diagonal entry a negative, this equals
+    :func:`info_nce` with ``negatives[b] = [pool[b'] for b' ≠ b]``.
+
+    Args:
+        query: ``[*, B, m]``.
+        positive: ``[*, B, m]``, row ``b``'s key drawn jointly with its query.
+        pool: ``[*, B, m]``, the keys that serve as the other rows' negatives.
+        is_negative: ``[B, B]`` bool, ``is_negative[b, b']``: ``pool[b']`` is a negative of row ``b``.
+        temperature: ``τ > 0``.
+
+    Returns:
+        ``[*, B]``: the estimate for each sample.
+    """
+    if temperature <= 0:
+        raise ValueError(f"temperature={temperature} must be > 0")
+    rows = query.shape[-2]
+    if is_negative.shape != (rows, rows):
+        raise ValueError(f"is_negative must be [B, B] = [{rows}, {rows}], got {tuple(is_negative.shape)}")
+    is_negative = is_negative & ~torch.eye(rows, dtype=torch.bool, device=is_negative.device)
+    with torch.autocast(query.device.type, enabled=False):  # float32 critics, as cosine_critic
+        query = F.normalize(query.float(), dim=-1)
+        positive_logit = (query * F.normalize(positive.float(), dim=-1)).sum(-1) / temperature  # [*, B]
+        negative_logits = query @ F.normalize(pool.float(), dim=-1).transpose(-2, -1) / temperature
+    negative_logits = negative_logits.masked_fill(~is_negative, float("-inf"))  # [*, B, B]
+    logits = torch.cat([positive_logit.unsqueeze(-1), negative_logits], dim=-1)
+    num_candidates = 1 + is_negative.sum(-1)  # [B]
+    return positive_logit - torch.logsumexp(logits, dim=-1) + num_candidates.log()
+
+
 def gaussian_nll(mean: Tensor, log_var: Tensor, target: Tensor) -> Tensor:
     """Negative log-likelihood of ``target`` under ``N(mean, exp(log_var))``, without the constant.
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
 from torchrl.objectives import LossModule
 
@@ -20,10 +20,17 @@ from torchrl_domino.objectives.cross_estimators import (
     club_terms,
     floored,
 )
-from torchrl_domino.objectives.functional import info_nce
+from torchrl_domino.objectives.functional import in_batch_info_nce, info_nce
 from torchrl_domino.objectives.sub_batches import encode_sub_batches, nested_in_keys
 
 ANCHOR = "anchor"  # the name of the batch's root, the anchor's history, among the sub-batches
+NEGATIVE_FORMS = ("sampled", "in_batch")
+
+
+def check_negatives(name: str) -> str:
+    if name not in NEGATIVE_FORMS:
+        raise ValueError(f"negatives={name!r} is not allowed; choose one of {', '.join(NEGATIVE_FORMS)}")
+    return name
 
 
 class DecomposedInfoNCELoss(LossModule):
@@ -42,6 +49,20 @@ class DecomposedInfoNCELoss(LossModule):
     ``c_i``; ``"floor"`` clamps each batch-mean estimate at 0; ``"club"`` is CLUB's upper bound with a
     learned Gaussian critic, minimal at independence; ``"none"`` drops the cross terms.
 
+    ``negatives`` picks where the negatives come from:
+
+    * ``"sampled"`` (the paper's form): the sampler's ``K − 1`` segments of other settings per anchor
+      (``negatives``) and ``K − 1`` histories of other episodes (``other_episodes``), drawn for that
+      anchor alone: ``h_w`` encodes ``B · K`` segments and ``g_φ`` ``B · (K + 1)`` histories a batch.
+    * ``"in_batch"`` (the batch-contrastive form of SimCLR, CLIP and CURL): the other anchors' positives
+      ``h_w(τ⁺_b')`` are anchor b's negatives in Eq. 7, except those of b's own setting; the other
+      anchors' contexts ``c_j(τ*_b')`` are its negatives in Eq. 8, except those of b's own episode.
+      ``h_w`` encodes ``B`` segments and ``g_φ`` ``2B`` histories, whatever ``K``; the number of
+      negatives is ``B − 1`` minus the masked ones, so each estimate's ceiling (``log_k``) is about
+      ``log B``, not ``log K``. It reads the ``setting_id`` and ``traj_ids`` of the root and
+      ``positive`` (:class:`~torchrl_domino.data.ContextBatchSampler` writes them), and neither
+      ``negatives`` nor ``other_episodes``.
+
     With ``num_contexts = 1`` there are no cross terms: the loss is MINO's ``−I_NCE(c; T)``, and the
     ``same_episode``/``other_episodes`` sub-batches are not read.
 
@@ -52,7 +73,7 @@ class DecomposedInfoNCELoss(LossModule):
     keys needs encoders built with those keys, and nothing here. ``in_keys`` lists every entry read.
 
     Beside its history key, an encoder with ``shares_slots`` (the set encoder) also reads
-    ``<key>_slots`` when every sub-batch has it (``history_slots``, as the sampler writes it), to run its
+    ``<key>_slots`` with ``negatives="sampled"``, when every sub-batch has it (``history_slots``, as the sampler writes it), to run its
     per-transition network once per distinct transition; the estimates are the same without them.
 
     This is the paper's definition. The official release differs (batch-shuffled positives, other
@@ -65,7 +86,8 @@ class DecomposedInfoNCELoss(LossModule):
           ``"club"``); ``infonce_cross_sum``;
         * ``loss_cross_critic`` (``"club"`` only): the NLL of CLUB's critic, which trains the critic
           alone (sum it with ``loss_infonce``: each reaches only its own parameters);
-        * ``log_k``: ``log K``, the ceiling of each InfoNCE estimate.
+        * ``log_k``: ``log K``, the ceiling of each ``I_NCE(c_i; T)`` estimate (``"in_batch"``: the
+          batch mean of each row's ``log K_b``).
     """
 
     @dataclass
@@ -87,12 +109,20 @@ class DecomposedInfoNCELoss(LossModule):
             other_episodes (NestedKey): The input tensordict key of histories from other episodes,
                 batch size ``[B, K−1]``, encoded by ``g_φ`` into ``c_j⁻`` (Eq. 8). Defaults to
                 ``"other_episodes"``.
+            setting_id (NestedKey): The setting id ``[B]``, at the root (the anchor's) and in
+                ``positive`` (its segment's); ``"in_batch"`` only, to mask same-setting negatives.
+                Defaults to ``"setting_id"``.
+            traj_ids (NestedKey): The trajectory id ``[B]`` of the anchor, at the root;
+                ``"in_batch"`` only, to mask same-episode negatives of Eq. 8. Defaults to
+                ``"traj_ids"``.
         """
 
         positive: NestedKey = keys.POSITIVE
         negatives: NestedKey = keys.NEGATIVES
         same_episode: NestedKey = keys.SAME_EPISODE
         other_episodes: NestedKey = keys.OTHER_EPISODES
+        setting_id: NestedKey = keys.SETTING_ID
+        traj_ids: NestedKey = keys.TRAJ_IDS
 
     default_keys = _AcceptedKeys
     out_keys = ("loss_infonce", "infonce_trajectory", "infonce_cross", "infonce_cross_sum", "log_k")
@@ -106,9 +136,11 @@ class DecomposedInfoNCELoss(LossModule):
         cross_estimator: str = "floor",
         reduction: str = "mean",
         critic_hidden_size: int = 64,
+        negatives: str = "sampled",
     ) -> None:
         super().__init__()
         self.cross_estimator = check_cross_estimator(cross_estimator)
+        self.negatives = check_negatives(negatives)
         # An encoder that does not declare its context_dim is checked by its first batch instead.
         context_dim = getattr(context_encoder, "context_dim", trajectory_encoder.context_dim)
         if context_dim != trajectory_encoder.context_dim:
@@ -132,16 +164,30 @@ class DecomposedInfoNCELoss(LossModule):
         pass
 
     @property
+    def reads_sampled_negatives(self) -> bool:
+        """Whether the batch must hold ``negatives`` and ``other_episodes`` (``negatives="sampled"``);
+        a sampler need not draw them otherwise (``ContextBatchSampler(draw_negatives=)``)."""
+        return self.negatives == "sampled"
+
+    @property
     def in_keys(self) -> list[NestedKey]:
-        """The batch entries read: ``g_φ``'s ``in_keys`` at the root (and in ``same_episode``/
-        ``other_episodes`` when the cross terms need them), ``h_w``'s in ``positive``/``negatives``."""
+        """The batch entries read: ``g_φ``'s ``in_keys`` at the root (and in ``same_episode``, and
+        ``other_episodes`` when sampled, when the cross terms need them), ``h_w``'s in ``positive``
+        (and ``negatives`` when sampled); the ids that mask in-batch negatives."""
+        sampled = self.reads_sampled_negatives
         read = nested_in_keys(self.context_encoder, None)
-        for name in ("positive", "negatives"):
+        for name in ("positive", "negatives") if sampled else ("positive",):
             read += nested_in_keys(self.trajectory_encoder, getattr(self.tensor_keys, name))
         num_contexts = getattr(self.context_encoder, "num_contexts", None)  # None: N > 1 may be read
-        if self._needs_cross_histories(2 if num_contexts is None else num_contexts):
-            for name in ("same_episode", "other_episodes"):
+        cross = self._needs_cross_histories(2 if num_contexts is None else num_contexts)
+        if cross:
+            for name in ("same_episode", "other_episodes") if sampled else ("same_episode",):
                 read += nested_in_keys(self.context_encoder, getattr(self.tensor_keys, name))
+        if not sampled:
+            setting = self.tensor_keys.setting_id
+            read += [unravel_key(setting), unravel_key((self.tensor_keys.positive, setting))]
+            if cross:
+                read.append(unravel_key(self.tensor_keys.traj_ids))
         return read
 
     def _sub_batch(self, tensordict: TensorDictBase, name: str) -> TensorDictBase:
@@ -162,7 +208,10 @@ class DecomposedInfoNCELoss(LossModule):
         """``encoder`` on the sub-batches ``names`` (``"anchor"``: the root), in one call: each one's
         output ``[*S_k, *out]`` (``[B, N, m]`` for the anchor, ``[B, K-1, m]`` for ``negatives``, ...)."""
         sub_batches = {name: self._sub_batch(tensordict, name) for name in names}
-        return encode_sub_batches(encoder, sub_batches)
+        # Sharing pays for the sampled form's B·K segments, which repeat stored transitions about twice;
+        # the in-batch form's B histories rarely do (1845 distinct slots of 2539 at a 4000-step buffer,
+        # 2358 at 20 000), so deduplicating them would only make the step grow with the buffer.
+        return encode_sub_batches(encoder, sub_batches, share_slots=self.reads_sampled_negatives)
 
     def trajectory_terms(self, context: Tensor, positive: Tensor, negatives: Tensor) -> Tensor:
         """``I_NCE(c_i; T)`` per sample and head, ``[B, N]`` (Eq. 7), from ``context`` ``[B, N, m]``
@@ -188,6 +237,26 @@ class DecomposedInfoNCELoss(LossModule):
         off_diagonal = ~torch.eye(num_contexts, dtype=torch.bool, device=cross.device)
         return cross * off_diagonal
 
+    def in_batch_trajectory_terms(self, context: Tensor, positive: Tensor, is_negative: Tensor) -> Tensor:
+        """``I_NCE(c_i; T)`` per sample and head, ``[B, N]``, with in-batch negatives: ``context``
+        ``[B, N, m]``, the positives' embeddings ``h_w(τ⁺)`` ``[B, m]`` (each row's positive and the
+        others' negatives), ``is_negative`` ``[B, B]`` (False where ``b'`` has ``b``'s setting)."""
+        query = context.transpose(0, 1)  # [N, B, m]: every head against the same B keys
+        terms = in_batch_info_nce(query, positive, positive, is_negative, self.trajectory_temperature)
+        return terms.transpose(0, 1)
+
+    def in_batch_cross_terms(self, context: Tensor, same: Tensor, is_negative: Tensor) -> Tensor:
+        """``I_NCE(c_i; c_j)`` per sample, ``[B, N(i), N(j)]`` with a zero diagonal, with in-batch
+        negatives: the query ``c_i`` and the negatives ``c_j`` of the other anchors from ``context``
+        ``[B, N, m]``, the positive ``c_j⁺`` from ``same`` ``[B, N, m]``, ``is_negative`` ``[B, B]``
+        (False where ``b'`` is ``b``'s episode)."""
+        heads = context.transpose(0, 1)  # [N, B, m]
+        query, pool = heads.unsqueeze(1), heads.unsqueeze(0)  # [N(i), 1, B, m], [1, N(j), B, m]
+        positive = same.transpose(0, 1).unsqueeze(0)
+        cross = in_batch_info_nce(query, positive, pool, is_negative, self.context_temperature)
+        off_diagonal = ~torch.eye(context.shape[1], dtype=torch.bool, device=cross.device)
+        return cross.permute(2, 0, 1) * off_diagonal
+
     def context_trajectory_terms(self, context: Tensor, tensordict: TensorDictBase) -> Tensor:
         """:meth:`trajectory_terms` with the segments of ``tensordict`` encoded by h_w."""
         positive, negatives = self._encode(self.trajectory_encoder, tensordict, ("positive", "negatives"))
@@ -203,15 +272,24 @@ class DecomposedInfoNCELoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         num_contexts = getattr(self.context_encoder, "num_contexts", None)
+        sampled = self.reads_sampled_negatives
         if num_contexts is not None and self._needs_cross_histories(num_contexts):
-            names = (ANCHOR, "same_episode", "other_episodes")
-            context, same, others = self._encode(self.context_encoder, tensordict, names)
+            names = (ANCHOR, "same_episode", "other_episodes") if sampled else (ANCHOR, "same_episode")
+            context, same, *others = self._encode(self.context_encoder, tensordict, names)
         else:  # no cross histories to read (or an encoder that does not declare N: encode first)
             (context,) = self._encode(self.context_encoder, tensordict, (ANCHOR,))
-            same = others = None
-        positive, negatives = self._encode(self.trajectory_encoder, tensordict, ("positive", "negatives"))
-        trajectory = self.trajectory_terms(context, positive, negatives)  # [B, N]
-        num_candidates = negatives.shape[1] + 1
+            same, others = None, []
+        if sampled:
+            positive, negatives = self._encode(self.trajectory_encoder, tensordict, ("positive", "negatives"))
+            trajectory = self.trajectory_terms(context, positive, negatives)  # [B, N]
+            log_k = torch.tensor(math.log(negatives.shape[1] + 1))
+        else:
+            (positive,) = self._encode(self.trajectory_encoder, tensordict, ("positive",))
+            setting = self.tensor_keys.setting_id
+            positive_setting = tensordict.get(unravel_key((self.tensor_keys.positive, setting)))
+            is_negative = _differs(tensordict.get(setting), positive_setting)
+            trajectory = self.in_batch_trajectory_terms(context, positive, is_negative)
+            log_k = (1 + is_negative.sum(-1)).float().log().mean()  # the diagonal is never True
         per_sample = -trajectory.sum(-1)  # [B]
         out = {}
         if context.shape[1] > 1 and self.cross_estimator == "club":
@@ -224,11 +302,7 @@ class DecomposedInfoNCELoss(LossModule):
             per_sample = per_sample + cross.sum((-2, -1))
             out["loss_cross_critic"] = self._reduce_loss(critic_nll)
         elif self._needs_cross_histories(context.shape[1]):
-            cross = (
-                self.cross_context_terms(context, tensordict)
-                if same is None
-                else self.cross_terms(context, same, others)
-            )
+            cross = self._cross(context, same, others, tensordict)
             minimised = floored(cross) if self.cross_estimator == "floor" else cross
             per_sample = per_sample + minimised.sum((-2, -1))
         else:
@@ -240,7 +314,27 @@ class DecomposedInfoNCELoss(LossModule):
                 "infonce_trajectory": trajectory.detach().mean(0),
                 "infonce_cross": cross.detach().mean(0),
                 "infonce_cross_sum": cross.detach().sum((-2, -1)).mean(),
-                "log_k": torch.tensor(math.log(num_candidates)),
+                "log_k": log_k,
             },
             batch_size=[],
         )
+
+    def _cross(
+        self, context: Tensor, same: Tensor | None, others: list[Tensor], tensordict: TensorDictBase
+    ) -> Tensor:
+        """The cross estimates ``[B, N, N]`` in the ``negatives`` form, encoding the cross histories
+        here when ``forward`` could not (an encoder that does not declare ``num_contexts``)."""
+        if not self.reads_sampled_negatives:
+            if same is None:
+                (same,) = self._encode(self.context_encoder, tensordict, ("same_episode",))
+            trajectory = tensordict.get(self.tensor_keys.traj_ids)
+            is_negative = _differs(trajectory, trajectory)
+            return self.in_batch_cross_terms(context, same, is_negative)
+        if same is None:
+            return self.cross_context_terms(context, tensordict)
+        return self.cross_terms(context, same, others[0])
+
+
+def _differs(own: Tensor, other: Tensor) -> Tensor:
+    """``[B, B]``: ``own[b] != other[b']``, the in-batch negatives' mask from per-row ids ``[B]``."""
+    return own.reshape(-1, 1) != other.reshape(1, -1)

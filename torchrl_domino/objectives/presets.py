@@ -109,6 +109,7 @@ def build_context_model(
     trajectory_temperature: float = 0.004,
     context_temperature: float = 0.1,
     cross_estimator: str = "floor",
+    negatives: str = "sampled",
     infonce_weight: float = 1.0,
     prediction_weight: float = 1.0,
     encoder_factory: Callable[..., ContextEncoder] | None = None,
@@ -127,6 +128,8 @@ def build_context_model(
     with a ``dynamics_factory``, ``hidden_size``, ``depth`` and ``ensemble_size`` are its own.
     ``relation_temperature``, ``relation_weight`` and ``intervention_samples`` configure the ``ria``
     preset's :class:`~torchrl_domino.objectives.RelationalInterventionLoss` (τ, its weight, M).
+    ``negatives`` (``"sampled"``, the paper's, or ``"in_batch"``) is where InfoNCE's negatives come from
+    (:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss`).
     """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)
@@ -171,7 +174,12 @@ def build_context_model(
             **getattr(encoder, "set_options", {}),
         )
         infonce = DecomposedInfoNCELoss(
-            encoder, trajectory_encoder, trajectory_temperature, context_temperature, cross_estimator
+            encoder,
+            trajectory_encoder,
+            trajectory_temperature,
+            context_temperature,
+            cross_estimator,
+            negatives=negatives,
         )
     relation = None
     if preset.use_relation:

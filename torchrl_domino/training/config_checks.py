@@ -16,7 +16,8 @@ import math
 import re
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,8 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
 from torchrl_domino.compute_dtype import check_compute_dtype
+from torchrl_domino.objectives.cross_estimators import check_cross_estimator
+from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.training.config_schema import register_schemas
 from torchrl_domino.training.envs import (
     confounded_env_id,
@@ -234,19 +237,31 @@ def check_overrides(overrides: Sequence[str]) -> DictConfig:
         _check_group(override.key_or_group, override.value())
     cfg = compose_config(list(overrides))
     _check_confounded_env(cfg)
-    _check_compute_dtypes(cfg)
+    _check_values(cfg)
     return cfg
 
 
-def _check_compute_dtypes(cfg: DictConfig) -> None:
-    """A bad ``planner.compute_dtype`` / ``algo.compute_dtype``: one line before the run directory exists
-    (nothing is measured here; ``auto`` is resolved when the run builds its parts)."""
-    for name in ("planner.compute_dtype", "algo.compute_dtype"):
+# The values a constructor would refuse only once the run directory exists, refused before it does.
+_VALUE_CHECKS: dict[str, Callable[[Any], object]] = {
+    "planner.compute_dtype": partial(check_compute_dtype, name="planner.compute_dtype"),
+    "algo.compute_dtype": partial(check_compute_dtype, name="algo.compute_dtype"),
+    "loss.cross_estimator": check_cross_estimator,
+    "loss.negatives": check_negatives,
+}
+
+
+def _check_values(cfg: DictConfig) -> None:
+    """A bad ``planner.compute_dtype``, ``algo.compute_dtype``, ``loss.cross_estimator`` or
+    ``loss.negatives``: one line before the run directory exists (nothing is measured here; ``auto``
+    is resolved when the run builds its parts)."""
+    for name, check in _VALUE_CHECKS.items():
         value = OmegaConf.select(cfg, name, default=None)
+        if value is None and name.startswith("loss."):
+            continue  # a loss node without it (PEARL's): nothing to check
         try:
-            check_compute_dtype(value, name)
+            check(value)
         except ValueError as error:
-            raise ConfigError(str(error)) from None
+            raise ConfigError(f"{name}: {error}" if name.startswith("loss.") else str(error)) from None
 
 
 def _is_model_based(cfg: DictConfig) -> bool:

@@ -172,6 +172,7 @@ class ModelBasedTrainer(Trainer):
             generator=self.sampler_generator,
             contrastive=contrastive,
             min_history=min_history,
+            draw_negatives=context_model.loss.reads_sampled_negatives,
         )
         self.updater = ContextModelUpdater(context_model, lr, compute_dtype)
         self._collection: IterationCollector | None = None  # built at the first collection

@@ -9,5 +9,6 @@ _partial_: true
 trajectory_temperature: 0.004   # tau of I(c_i; T) (App. D.3)
 context_temperature: 0.1        # tau of I(c_i; c_j) (App. D.3)
 cross_estimator: floor          # paper (Eq. 8 as written), floor (each estimate clamped at 0), club, none
+negatives: sampled              # InfoNCE's negatives: sampled (K-1 per anchor, the paper's) or in_batch (the other anchors')
 infonce_weight: 1.0             # weight of L_NCE in the encoder step (ContextModelUpdater logs both gradients)
 prediction_weight: 1.0          # weight of L_pred

@@ -73,8 +73,9 @@ class DecomposedInfoNCELoss(LossModule):
     keys needs encoders built with those keys, and nothing here. ``in_keys`` lists every entry read.
 
     Beside its history key, an encoder with ``shares_slots`` (the set encoder) also reads
-    ``<key>_slots`` with ``negatives="sampled"``, when every sub-batch has it (``history_slots``, as the sampler writes it), to run its
-    per-transition network once per distinct transition; the estimates are the same without them.
+    ``<key>_slots`` with ``negatives="sampled"``, when every sub-batch has it (``history_slots``, as the
+    sampler writes it), to run its per-transition network once per distinct transition; the estimates
+    are the same without them.
 
     This is the paper's definition. The official release differs (batch-shuffled positives, other
     ensemble members' batches as negatives); see ``docs/components.md``.

@@ -76,9 +76,10 @@ class ContextModelUpdater:
 
     def step(self, batch: TensorDictBase, where: str = "") -> dict[str, float]:
         """One update on a :class:`~torchrl_domino.data.ContextBatchSampler` batch; returns the losses,
-        the cross and trajectory estimates, and the norms of the context encoder's gradients from each
-        loss (``grad_norm_infonce``, ``grad_norm_prediction``: how the two pull on g_φ; for ``ria``,
-        ``grad_norm_relation`` and the relation loss's diagnostics).
+        the cross and trajectory estimates with their ceiling ``infonce_log_k`` (nats), and the norms
+        of the context encoder's gradients from each loss (``grad_norm_infonce``,
+        ``grad_norm_prediction``: how the two pull on g_φ; for ``ria``, ``grad_norm_relation`` and the
+        relation loss's diagnostics).
 
         Raises :class:`NonFiniteLossError` (naming ``where``) before stepping on a NaN or inf loss.
         """
@@ -99,6 +100,7 @@ class ContextModelUpdater:
             out["loss_infonce"] = float(infonce.detach())
             out["infonce_trajectory_sum"] = float(terms["infonce_trajectory"].sum())
             out["infonce_cross_sum"] = float(terms["infonce_cross_sum"])
+            out["infonce_log_k"] = float(terms["log_k"])  # the ceiling: log K sampled, about log B in-batch
         if loss.relation_loss is not None:
             out.update(self._relation_step(batch, where))
         with self._autocast(batch):

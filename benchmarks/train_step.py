@@ -1,29 +1,39 @@
-"""One gradient step of Algorithm 1: our ``ContextModelUpdater`` against the same step in plain PyTorch.
+"""One gradient step of Algorithm 1: our ``ContextModelUpdater`` against the same step in plain PyTorch,
+with InfoNCE's negatives sampled (the paper's form, today's pipeline) and in-batch (the new form).
 
-Both contenders train the same DOMINO model (HalfCheetah-m-d sizes by default: o = 17, a = 6, N = 2
+Every contender trains the same DOMINO model (HalfCheetah-m-d sizes by default: o = 17, a = 6, N = 2
 contexts of m = 10; g_φ and h_w of the chosen ``--encoders`` architecture; the 4 × 200 Swish dynamics
 with 3 heads, context at the input) on the same paper-sized batch (App. D.1: 128 anchors, K − 1 = 15
 negatives, H = 10, H_future = 5), in Algorithm 1's order: an Adam step of the encoders on L_NCE
 (floored cross terms, the recipes' default), then an Adam step of encoder and dynamics on L_pred.
 
-* **ours**: ``ContextModelUpdater.step(batch)`` on the ``ContextBatchSampler`` tensordict, with
+* **sampled ours**: ``ContextModelUpdater.step(batch)`` with ``negatives="sampled"``: h_w on the K − 1
+  segments of other settings drawn for each anchor, g_φ on its K − 1 other-episode histories. With
   everything the recipes get from it (the loss modules' tensordict plumbing, the diagnostics, the
-  per-loss gradient norms, the non-finite checks). ``ours bf16`` (only where the CPU runs bf16
-  natively) is the same with ``compute_dtype="bfloat16"`` (``algo.compute_dtype``: autocast forward
-  passes, float32 parameters and losses' math).
-* **plain**: a hand-written function on raw tensors, ``F.linear`` on a copy of the same parameters,
-  the same losses written out (no tensordict, no modules, no diagnostics), and two ``torch.optim.Adam``.
+  per-loss gradient norms, the non-finite checks).
+* **in_batch ours**: the same with ``negatives="in_batch"``: the other anchors' positives and contexts
+  are the negatives, so h_w encodes B segments and g_φ 2B histories. ``in_batch ours bf16`` (only where
+  the CPU runs bf16 natively) adds ``compute_dtype="bfloat16"`` (``algo.compute_dtype``).
+* **plain** (each form): a hand-written function on raw tensors, ``F.linear`` on a copy of the same
+  parameters, the same losses written out (no tensordict, no modules, no diagnostics, no slot
+  sharing), and two ``torch.optim.Adam``.
 
-Before timing, the script checks that the two compute the same losses from the same weights. Each
-round draws one batch (not timed) and times one step of every contender on it, interleaved; each
-contender reports the median. The replay buffer holds 20 random trajectories of 200 steps (10
-settings × 2 episodes, the size of the paper's second iteration): a step's cost does not depend on the
-values (``--trajectories 100``: the size after the paper's last iteration, where fewer slots repeat).
-The last line is ``ratio_vs_plain=<plain ms / ours ms>`` for the recipes' default encoder
-(``set``), fp32 against fp32: 1.0 means our abstractions cost nothing; the bf16 ratio comes before it.
+Before timing, the script checks that ours and plain compute the same losses from the same weights, in
+each form. Each round draws one full batch (not timed; the in-batch contenders ignore its sampled
+negatives) and times one step of every contender on it, interleaved; each reports the median. The
+replay buffer holds 20 random trajectories of 200 steps (10 settings × 2 episodes, the size of the
+paper's second iteration): a step's cost does not depend on the values (``--trajectories 10`` and
+``100``: the buffer after the paper's first and last iteration; the sampled form's slot sharing finds
+fewer repeats in a larger buffer). ``--profile`` first times each phase of a step (sampling, g_φ, h_w,
+the InfoNCE math, backward, Adam) in both forms.
 
-    python benchmarks/train_step.py            # ~2 min on the 2-core CPU
-    python benchmarks/train_step.py --quick    # < 40 s
+The last lines, for the recipes' default encoder (``set``), fp32: ``ratio_vs_plain=`` (plain ms / ours
+ms, the lower of the two forms: 1.0 means our abstractions cost nothing) and ``ratio_vs_today=``
+(sampled ours ms / in_batch ours ms: what the new form saves a step).
+
+    python benchmarks/train_step.py            # ~3 min on the 2-core CPU
+    python benchmarks/train_step.py --quick    # < 1 min
+    python benchmarks/train_step.py --quick --encoders set --profile
 """
 
 from __future__ import annotations

@@ -42,6 +42,8 @@ class DominoLoss(LossModule):
                 sub-batches, as in :class:`DecomposedInfoNCELoss` (``same_episode`` and
                 ``other_episodes`` also for :class:`RelationalInterventionLoss`). Default to
                 ``"positive"``, ...
+            setting_id, traj_ids (NestedKey): the ids that mask in-batch negatives, as in
+                :class:`DecomposedInfoNCELoss`. Default to ``"setting_id"``, ``("collector", "traj_ids")``.
         """
 
     default_keys = _AcceptedKeys

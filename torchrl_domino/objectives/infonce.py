@@ -115,7 +115,7 @@ class DecomposedInfoNCELoss(LossModule):
                 Defaults to ``"setting_id"``.
             traj_ids (NestedKey): The trajectory id ``[B]`` of the anchor, at the root;
                 ``"in_batch"`` only, to mask same-episode negatives of Eq. 8. Defaults to
-                ``"traj_ids"``.
+                ``("collector", "traj_ids")``.
         """
 
         positive: NestedKey = keys.POSITIVE

@@ -33,7 +33,7 @@ ms, the lower of the two forms: 1.0 means our abstractions cost nothing) and ``r
 
     python benchmarks/train_step.py            # ~3 min on the 2-core CPU
     python benchmarks/train_step.py --quick    # < 1 min
-    python benchmarks/train_step.py --quick --encoders set --profile
+    python benchmarks/train_step.py --quick --encoders set --profile --loop   # the phases; prefetching
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
 from torchrl_domino.compute_dtype import resolve_compute_dtype
-from torchrl_domino.data import ContextBatchSampler
+from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches
 from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.modules.history_bodies import FlatHistoryBody, SetHistoryBody
@@ -432,6 +432,44 @@ def profile_phases(
     return clock.medians()
 
 
+def loop_ms(
+    env: str, encoder: str, negatives: str, steps: int, seed: int, trajectories: int, prefetch: bool
+) -> float:
+    """ms a step of ``steps`` consecutive steps, sampling included (``--loop``), as ``train_steps`` runs
+    them: each batch drawn before its step, or drawn during the previous step (``PrefetchedBatches``)."""
+    model, sampler = build(env, encoder, seed, trajectories, negatives)
+    sampler = paper_sampler(sampler.replay_buffer, seed, draw_negatives=negatives == "sampled")
+    updater = ContextModelUpdater(model, LR)
+    for _ in range(3):  # warm-up
+        updater.step(sampler.sample())
+    batches = (
+        PrefetchedBatches(sampler.sample, steps) if prefetch else (sampler.sample() for _ in range(steps))
+    )
+    start = time.perf_counter()
+    for batch in batches:
+        updater.step(batch)
+    return (time.perf_counter() - start) / steps * 1e3
+
+
+def print_loop(args: argparse.Namespace) -> None:
+    """``--loop``: both forms, without and with prefetching, in alternating repeats; medians."""
+    steps = 30 if args.quick else 100
+    for encoder in args.encoders:
+        times: dict[tuple[str, bool], list[float]] = {}
+        for _ in range(3):
+            for form in FORMS:
+                for prefetch in (False, True):
+                    ms = loop_ms(args.env, encoder, form, steps, args.seed, args.trajectories, prefetch)
+                    times.setdefault((form, prefetch), []).append(ms)
+        print(f"\n{steps} consecutive steps, sampling included, {encoder} encoder, median of 3 (ms a step):")
+        for form in FORMS:
+            plain, ahead = (statistics.median(times[form, p]) for p in (False, True))
+            ratio = plain / ahead
+            print(
+                f"  {form:<9} sample, then step: {plain:6.1f}   prefetched: {ahead:6.1f}   ratio {ratio:.3f}"
+            )
+
+
 def print_profile(args: argparse.Namespace) -> None:
     for encoder in args.encoders:
         table = {
@@ -494,6 +532,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="10 rounds, 2 warm-up steps")
     parser.add_argument("--slot-reuse", action="store_true", help="only count repeated history slots")
     parser.add_argument("--profile", action="store_true", help="also time each phase of a step, both forms")
+    parser.add_argument(
+        "--loop", action="store_true", help="also time consecutive steps with sampling, prefetched or not"
+    )
     args = parser.parse_args()
     if args.slot_reuse:
         slot_reuse(args.seed)
@@ -514,6 +555,8 @@ def main() -> None:
     )
     if args.profile:
         print_profile(args)
+    if args.loop:
+        print_loop(args)
     results = {
         encoder: measure(args.env, encoder, args.rounds, args.warmup, args.seed, args.trajectories, bf16)
         for encoder in args.encoders

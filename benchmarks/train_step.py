@@ -42,7 +42,9 @@ import argparse
 import contextlib
 import copy
 import math
+import queue
 import statistics
+import threading
 import time
 from collections.abc import Callable, Iterator
 from functools import partial
@@ -56,7 +58,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
 from torchrl_domino.compute_dtype import resolve_compute_dtype
-from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches
+from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.modules.history_bodies import FlatHistoryBody, SetHistoryBody
@@ -430,6 +432,67 @@ def profile_phases(
         clock.on = i >= warmup
         profiled_step(model, updater, sampler, clock)
     return clock.medians()
+
+
+class PrefetchedBatches:
+    """Exactly ``count`` results of ``sample()``, drawn in a background thread up to ``depth`` ahead:
+    the next batch's gathers beside the current step (``--loop``'s prefetched contender).
+
+    TorchRL's ``ReplayBuffer(prefetch=N)`` does this for a buffer's own ``sample()``; the
+    ``ContextBatchSampler`` reads the storage itself, so it gets its own thread. One thread calls
+    ``sample`` exactly ``count`` times in a row, so the batches, their order and the generator state
+    afterwards are those of an unprefetched loop. Not used by the trainers: it made the loop slower
+    (docs/performance.md, "The update step").
+
+    Iterate once, with nothing else writing to the buffer or drawing from the sampler's generator until
+    the iteration ends (an iteration's gradient steps: the buffer changes only between them). An
+    exception in ``sample`` is raised by the iteration, at the batch it would have been. Leaving the loop
+    early (``break``, an exception in the step) stops the thread; the generator has then advanced by
+    the batches already drawn, up to ``depth`` more than were used.
+
+    Args:
+        sample: draws one batch (``ContextBatchSampler.sample``).
+        count: how many batches.
+        depth: how many batches may wait ready (1: the next step's).
+    """
+
+    def __init__(self, sample: Callable[[], TensorDictBase], count: int, depth: int = 1) -> None:
+        if count < 0 or depth < 1:
+            raise ValueError(f"count={count} must be >= 0 and depth={depth} >= 1")
+        self.sample, self.count, self.depth = sample, count, depth
+
+    def __iter__(self) -> Iterator[TensorDictBase]:
+        if self.count == 0:
+            return
+        ready: queue.Queue = queue.Queue(maxsize=self.depth)
+        stop = threading.Event()
+
+        def draw() -> None:
+            for _ in range(self.count):
+                try:
+                    item = (self.sample(), None)
+                except Exception as error:  # handed to the consumer, raised there
+                    item = (None, error)
+                while not stop.is_set():
+                    try:
+                        ready.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set() or item[1] is not None:
+                    return
+
+        worker = threading.Thread(target=draw, name="PrefetchedBatches", daemon=True)
+        worker.start()
+        try:
+            for _ in range(self.count):
+                batch, error = ready.get()
+                if error is not None:
+                    raise error
+                yield batch
+        finally:
+            stop.set()
+            worker.join()
 
 
 def loop_ms(

@@ -26,7 +26,7 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino import keys
-from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches, replay_buffer_of
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder, encode_context
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
@@ -76,9 +76,8 @@ def train_context_model(
     updater = ContextModelUpdater(model, lr)
     tail = max(steps // 10, 1)
     sums: dict[str, float] = {}
-    batches = enumerate(PrefetchedBatches(sampler.sample, steps))  # the next batch drawn during a step
-    for step, batch in tqdm(batches, total=steps, desc=f"training {model.preset.name}", disable=not progress):
-        values = updater.step(batch, where=f"step {step}")
+    for step in tqdm(range(steps), desc=f"training {model.preset.name}", disable=not progress):
+        values = updater.step(sampler.sample(), where=f"step {step}")
         if step >= steps - tail:
             for name, value in values.items():
                 sums[name] = sums.get(name, 0.0) + value / tail

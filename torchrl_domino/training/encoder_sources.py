@@ -17,7 +17,7 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches, replay_buffer_of
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.training.checkpoint import CheckpointError, load_checkpoint
@@ -161,11 +161,8 @@ class EncoderPretraining:
         updater = ContextModelUpdater(model, self.lr)
         steps = self.epochs * -(-data.numel() // self.batch_size)
         last: dict[str, float] = {}
-        batches = PrefetchedBatches(sampler.sample, steps)  # the next batch drawn during a step
-        for batch in tqdm(
-            batches, total=steps, desc="pre-training the encoder", disable=not progress, leave=False
-        ):
-            last = updater.step(batch, where="encoder pre-training")
+        for _ in tqdm(range(steps), desc="pre-training the encoder", disable=not progress, leave=False):
+            last = updater.step(sampler.sample(), where="encoder pre-training")
         freeze(model.context_encoder)
         return last
 

@@ -11,7 +11,7 @@ import torch
 from torchrl.envs import EnvBase
 from tqdm import tqdm
 
-from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches, positive_other_episode
+from torchrl_domino.data import ContextBatchSampler, positive_other_episode
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.training.context_updater import ContextModelUpdater
@@ -49,8 +49,8 @@ def train_steps(
     the batches' ``positive_other_episode`` share when they are contrastive. ``where`` names the step
     in the progress bar and in a ``NonFiniteLossError``."""
     sums: dict[str, float] = {}
-    batches = PrefetchedBatches(sampler.sample, steps)  # the next batch is drawn during this step
-    for batch in tqdm(batches, total=steps, desc=f"{where}: training", disable=not progress, leave=False):
+    for _ in tqdm(range(steps), desc=f"{where}: training", disable=not progress, leave=False):
+        batch = sampler.sample()
         losses = updater.step(batch, where=where)
         if sampler.contrastive:
             losses["positive_other_episode"] = positive_other_episode(batch)

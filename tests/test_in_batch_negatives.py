@@ -1,8 +1,6 @@
-"""What makes the context-model update faster without changing what it computes, or changes it on
-purpose: in-batch negatives (``negatives="in_batch"``: the functional core against a hand-written
-batch-contrastive InfoNCE, the loss against the sampled form on a batch built so that both see the
-same negatives, the sampler that draws only what the in-batch form reads) and the prefetched batches
-(the same batches, in the same order)."""
+"""In-batch negatives (``negatives="in_batch"``): the functional core against a hand-written
+batch-contrastive InfoNCE, the loss against the sampled form on a batch built so that both see the same
+negatives, and the sampler that draws only what the in-batch form reads."""
 
 from __future__ import annotations
 
@@ -15,7 +13,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_domino import keys
-from torchrl_domino.data import ContextBatchSampler, PrefetchedBatches
+from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
 from torchrl_domino.objectives import DecomposedInfoNCELoss, build_context_model
 from torchrl_domino.objectives.functional import in_batch_info_nce, info_nce
@@ -205,40 +203,3 @@ def test_the_sampler_draws_no_negatives_for_the_in_batch_form_and_a_step_trains_
     losses = ContextModelUpdater(model, 1e-3).step(batch)
     assert math.isfinite(losses["loss_infonce"]) and math.isfinite(losses["loss_prediction"])
     assert any(not torch.equal(a, p) for a, p in zip(before, model.context_encoder.parameters(), strict=True))
-
-
-# ------------------------------------------------------------------ prefetching
-
-
-def test_a_prefetched_sampler_yields_the_same_batches_in_the_same_order_and_leaves_the_same_generator():
-    def sampler() -> ContextBatchSampler:
-        return ContextBatchSampler(small_buffer(), batch_size=8, generator=torch.Generator().manual_seed(5))
-
-    plain, ahead = sampler(), sampler()
-    expected = [plain.sample() for _ in range(6)]
-    got = list(PrefetchedBatches(ahead.sample, 6, depth=2))
-    assert len(got) == 6 and all((a == b).all() for a, b in zip(got, expected, strict=True))
-    assert torch.equal(ahead.generator.get_state(), plain.generator.get_state())  # no draw beyond the 6
-    assert list(PrefetchedBatches(ahead.sample, 0)) == []
-
-
-def test_a_prefetched_sampler_raises_the_samplers_error_at_its_batch_and_stops_when_left_early():
-    calls = []
-
-    def sample() -> TensorDict:
-        calls.append(len(calls))
-        if len(calls) == 3:
-            raise ValueError("the third draw fails")
-        return TensorDict({"i": torch.tensor(len(calls))}, [])
-
-    got = []
-    with pytest.raises(ValueError, match="the third draw fails"):
-        for batch in PrefetchedBatches(sample, 5):
-            got.append(int(batch["i"]))
-    assert got == [1, 2] and len(calls) == 3  # nothing drawn after the failure
-    calls.clear()
-    for _ in PrefetchedBatches(sample, 2):
-        break  # the thread stops: at most depth = 1 more draw than used
-    assert len(calls) <= 2
-    with pytest.raises(ValueError, match="count=-1 must be >= 0 and depth=1 >= 1"):
-        PrefetchedBatches(sample, -1)

@@ -266,29 +266,23 @@ class ContextBatchSampler:
         history_start = (t - h).clamp(min=0)  # the anchor's history and window: [history_start, t + F)
         # the draw order is part of the numerics: one seed, one batch
         pos_rows, pos_ends = draw_rules.draw_positives(table, rows, history_start, t + f, t, seg, gen)
-        if not self.draw_negatives:
-            same_ends = draw_rules.draw_same_episode(table, rows, history_start, t, h, gen)
-            requests = [(rows, t, h), (pos_rows, pos_ends, seg), (rows, same_ends, h)]
-            anchor, positive, same = gather_histories(table, requests)
-            out = self._batch(table, rows, window_pos, *anchor)
-            out[keys.POSITIVE] = self._tagged(table, [b], positive, pos_rows)
-            out[keys.SAME_EPISODE] = self._tagged(table, [b], same, rows)
-            return out
-        neg_rows, neg_ends = draw_rules.draw_negatives(table, rows, k, seg, gen)
+        sampled = self.draw_negatives
+        if sampled:
+            neg_rows, neg_ends = draw_rules.draw_negatives(table, rows, k, seg, gen)
         same_ends = draw_rules.draw_same_episode(table, rows, history_start, t, h, gen)
-        other_rows, other_ends = draw_rules.draw_other_episodes(table, rows, k, h, gen)
-        requests = [(rows, t, h), (pos_rows, pos_ends, seg), (neg_rows, neg_ends, seg)]
-        requests += [(rows, same_ends, h), (other_rows, other_ends, h)]
-        anchor, positive, negatives, same, others = gather_histories(table, requests)
+        if sampled:
+            other_rows, other_ends = draw_rules.draw_other_episodes(table, rows, k, h, gen)
+        requests = [(rows, t, h), (pos_rows, pos_ends, seg), (rows, same_ends, h)]
+        if sampled:
+            requests += [(neg_rows, neg_ends, seg), (other_rows, other_ends, h)]
+        anchor, positive, same, *drawn_negatives = gather_histories(table, requests)
         out = self._batch(table, rows, window_pos, *anchor)
-        out.update(
-            {
-                keys.POSITIVE: self._tagged(table, [b], positive, pos_rows),
-                keys.NEGATIVES: self._tagged(table, [b, k], negatives, neg_rows),
-                keys.SAME_EPISODE: self._tagged(table, [b], same, rows),
-                keys.OTHER_EPISODES: self._tagged(table, [b, k], others, other_rows),
-            }
-        )
+        out[keys.POSITIVE] = self._tagged(table, [b], positive, pos_rows)
+        if sampled:
+            out[keys.NEGATIVES] = self._tagged(table, [b, k], drawn_negatives[0], neg_rows)
+        out[keys.SAME_EPISODE] = self._tagged(table, [b], same, rows)
+        if sampled:
+            out[keys.OTHER_EPISODES] = self._tagged(table, [b, k], drawn_negatives[1], other_rows)
         return out
 
     def _tagged(

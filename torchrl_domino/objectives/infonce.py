@@ -290,7 +290,7 @@ class DecomposedInfoNCELoss(LossModule):
             positive_setting = tensordict.get(unravel_key((self.tensor_keys.positive, setting)))
             is_negative = _differs(tensordict.get(setting), positive_setting)
             trajectory = self.in_batch_trajectory_terms(context, positive, is_negative)
-            log_k = (1 + is_negative.sum(-1)).float().log().mean()  # the diagonal is never True
+            log_k = (1 + is_negative.sum(-1)).float().log().mean()
         per_sample = -trajectory.sum(-1)  # [B]
         out = {}
         if context.shape[1] > 1 and self.cross_estimator == "club":
@@ -337,5 +337,7 @@ class DecomposedInfoNCELoss(LossModule):
 
 
 def _differs(own: Tensor, other: Tensor) -> Tensor:
-    """``[B, B]``: ``own[b] != other[b']``, the in-batch negatives' mask from per-row ids ``[B]``."""
-    return own.reshape(-1, 1) != other.reshape(1, -1)
+    """``[B, B]``: ``own[b] != other[b']`` off the diagonal (row b's own key is its positive, never a
+    negative), the in-batch negatives' mask from per-row ids ``[B]``."""
+    differs = own.reshape(-1, 1) != other.reshape(1, -1)
+    return differs.fill_diagonal_(False)

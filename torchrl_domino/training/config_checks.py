@@ -256,8 +256,8 @@ def _check_values(cfg: DictConfig) -> None:
     is resolved when the run builds its parts)."""
     for name, check in _VALUE_CHECKS.items():
         value = OmegaConf.select(cfg, name, default=None)
-        if value is None and name.startswith("loss."):
-            continue  # a loss node without it (PEARL's): nothing to check
+        if value is None:
+            continue  # unset (compute_dtype's float32), or a loss node without it (PEARL's)
         try:
             check(value)
         except ValueError as error:

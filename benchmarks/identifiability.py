@@ -22,14 +22,19 @@ encoder and with the set encoder.
 
 Each finished (env, method, encoder, steps, seed) writes ``results/identifiability/<env>/<method>-
 <encoder>-<steps>/seed<k>.json``; a rerun skips what exists, so a sweep resumes anywhere, and
-``--report`` prints the tables from the committed files alone. The run ends with two lines over every
-env of the run (continuous confounders only), for the default ``domino``:
+``--report`` prints the tables from the committed files alone. The run ends with three lines over
+every env of the run (continuous confounders only), for the default ``domino`` at its longest training
+(12000 steps by default: the budget where Pendulum's mass can be read), seeds averaged:
 
 * ``min_r2_train=``: the lowest best-probe R² over the confounders, on held-out train-setting episodes;
-* ``min_gap_closed=``: the smallest fraction of the none → oracle gap in test 5-step MSE it closes.
+* ``min_gap_closed=``: the smallest fraction of the none → oracle gap in test 5-step MSE it closes
+  (none and oracle at the same number of steps);
+* ``min_disentanglement=``: per confounder, the gap between the best head's ridge R² and the next
+  head's (held-out train settings); the smallest over confounders and envs. 1 is one head per
+  confounder, 0 two heads reading it alike.
 
     python benchmarks/identifiability.py --quick                       # minutes: a check, not a result
-    python benchmarks/identifiability.py                               # 4 envs x 10 methods, hours
+    python benchmarks/identifiability.py                               # 4 envs x 10 methods, a day
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 3000
     python benchmarks/identifiability.py --report                      # tables from results/ only
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino --encoders set --steps 3000 \
@@ -38,8 +43,10 @@ env of the run (continuous confounders only), for the default ``domino``:
 ``--variants`` runs each method again with options changed (each variant its own run directory,
 ``<method>-<encoder>-<steps>-<option>=<value>``): the train data's ``episodes_per_setting`` (1: every
 setting once, so I(c; T)'s positives come from the anchor's own episode), the sampler's ``min_history``
-(10: the paper's anchors, never a masked history), the encoder's ``history_len`` (the pooling span), and
-the loss's ``infonce_weight``, ``prediction_weight`` and temperatures. An option runs only with the
+(10: the paper's anchors, never a masked history) and ``num_negatives`` (K − 1, 15: the paper's; it sets
+the sampled InfoNCE's ceiling log K), the encoder's ``history_len`` (the pooling span), and
+the loss's ``infonce_weight``, ``prediction_weight``, temperatures, ``negatives``, ``cross_estimator``
+and ``cross_weight``. An option runs only with the
 methods it means something for; ``''`` is the presets' defaults, the only runs the summary lines use.
 
 Data (default): 120 train-setting episodes of 100 steps, two per drawn setting; 40 held-out episodes
@@ -67,6 +74,7 @@ from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
+from torchrl_domino.objectives.cross_estimators import check_cross_estimator
 from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.probing import (
@@ -105,18 +113,23 @@ CONTRASTIVE = ("domino", "domino_paper", "domino_club", "mino")
 TRAINED = (*CONTRASTIVE, "tmcl", "cadm")  # through ContextModelUpdater and the batch sampler
 EPISODES_PER_SETTING = 2  # of the train data, as the recipes collect: same-setting positives exist
 # --variants: which methods each option means something for (none and oracle take none of them).
-# The data's episodes_per_setting, the sampler's min_history, the encoder's history_len, the rest the loss's.
+# The data's episodes_per_setting, the sampler's min_history and num_negatives, the encoder's history_len,
+# the rest the loss's.
 VARIANT_OPTIONS = {
     "episodes_per_setting": (*TRAINED, "supervised"),
     "min_history": TRAINED,
+    "num_negatives": CONTRASTIVE,
     "history_len": (*TRAINED, "untrained", "supervised"),
     "infonce_weight": CONTRASTIVE,
     "prediction_weight": CONTRASTIVE,
     "context_temperature": CONTRASTIVE,
     "trajectory_temperature": CONTRASTIVE,
     "negatives": CONTRASTIVE,
+    "cross_estimator": CONTRASTIVE,
+    "cross_weight": CONTRASTIVE,
 }
-WORD_OPTIONS = {"negatives": check_negatives}  # options whose value is a name, checked by the loss's check
+# options whose value is a name, checked by the loss's own check
+WORD_OPTIONS = {"negatives": check_negatives, "cross_estimator": check_cross_estimator}
 
 
 class Run(NamedTuple):
@@ -208,7 +221,7 @@ def applies(variant: dict[str, float | str], method: str) -> bool:
 def build(method: str, encoder: str, env_id: str, variant: dict[str, float | str]) -> ContextModel:
     info = env_info(env_id)
     history_len = int(variant.get("history_len", HISTORY_LEN))
-    not_loss = ("history_len", "min_history", "episodes_per_setting")
+    not_loss = ("history_len", "min_history", "episodes_per_setting", "num_negatives")
     loss_options = {key: value for key, value in variant.items() if key not in not_loss}
     names = info.confounder_space.names
     preset = {"domino_paper": "domino", "domino_club": "domino", "untrained": "domino", "supervised": "cadm"}
@@ -241,6 +254,7 @@ def train(
     seed: int,
     history_len: int,
     min_history: int = 0,
+    num_negatives: int = 15,
 ) -> dict[str, float]:
     fit_normalizers(model, data, history_len)
     if method == "untrained":
@@ -250,7 +264,7 @@ def train(
     sampler = ContextBatchSampler(
         replay_buffer_of(data),
         history_len=history_len,
-        num_negatives=15,
+        num_negatives=num_negatives,
         batch_size=128,
         drop_short_trajectories=True,
         contrastive=model.loss.infonce_loss is not None,
@@ -401,7 +415,8 @@ def run_one(run: Run, budget: Budget, data: dict) -> dict:
     start = time.perf_counter()
     model = build(method, encoder, env_id, variant)
     min_history = int(variant.get("min_history", 0))
-    last = train(method, model, data["train"], steps, seed, history_len, min_history)
+    num_negatives = int(variant.get("num_negatives", 15))
+    last = train(method, model, data["train"], steps, seed, history_len, min_history, num_negatives)
     result = {
         "env": env,
         "method": method,
@@ -509,9 +524,10 @@ def gradient_balance(runs: list[dict]) -> str:
 
 
 def summary_lines(results: list[dict]) -> list[str]:
-    """``min_r2_train=`` and ``min_gap_closed=`` for the default domino (its longest training, with the
-    recipes' default encoder ``set`` when it was run), over every env of the results."""
-    min_r2, min_gap = math.inf, math.inf
+    """``min_r2_train=``, ``min_gap_closed=`` and ``min_disentanglement=`` for the default domino (its
+    longest training, with the recipes' default encoder ``set`` when it was run), over every env of
+    the results."""
+    min_r2, min_gap, min_disentanglement = math.inf, math.inf, math.inf
     for env in dict.fromkeys(r["env"] for r in results):
         rows = [r for r in results if r["env"] == env and not r.get("variant")]  # the presets' defaults
         domino = [r for r in rows if r["method"] == "domino"]
@@ -524,21 +540,37 @@ def summary_lines(results: list[dict]) -> list[str]:
         domino = [r for r in domino if r["steps"] == longest]
         names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
         for name in names:
-            min_r2 = min(min_r2, sum(best_r2(r, name, "held_out") for r in domino) / len(domino))
+            min_r2 = min(min_r2, mean(best_r2(r, name, "held_out") for r in domino))
+            gaps = [r["probes"]["disentanglement"][name] for r in domino if "disentanglement" in r["probes"]]
+            if gaps:
+                min_disentanglement = min(min_disentanglement, mean(gaps))
 
-        def multi(method: str, rows=rows) -> float | None:
-            chosen = [r["prediction"]["rest"]["multi_step_mse"] for r in rows if r["method"] == method]
-            return sum(chosen) / len(chosen) if chosen else None
+        def multi(method: str, rows=rows, steps=longest) -> float | None:
+            chosen = [
+                r["prediction"]["rest"]["multi_step_mse"]
+                for r in rows
+                if r["method"] == method and r["steps"] == steps
+            ]
+            return mean(chosen) if chosen else None
 
         none, oracle = multi("none"), multi("oracle")
-        mine = sum(r["prediction"]["rest"]["multi_step_mse"] for r in domino) / len(domino)
+        mine = mean(r["prediction"]["rest"]["multi_step_mse"] for r in domino)
         if none is not None and oracle is not None and none > oracle:
             min_gap = min(min_gap, (none - mine) / (none - oracle))
 
     def shown(value: float) -> str:  # inf: nothing to summarise (no domino, or no none/oracle pair)
         return "n/a" if math.isinf(value) else f"{value:.3f}"
 
-    return [f"\nmin_r2_train={shown(min_r2)}", f"min_gap_closed={shown(min_gap)}"]
+    return [
+        f"\nmin_r2_train={shown(min_r2)}",
+        f"min_gap_closed={shown(min_gap)}",
+        f"min_disentanglement={shown(min_disentanglement)}",
+    ]
+
+
+def mean(values) -> float:
+    values = list(values)
+    return sum(values) / len(values)
 
 
 def main() -> None:
@@ -546,7 +578,9 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS), help="recipe env names")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--encoders", nargs="+", default=["set", "mlp"], choices=["mlp", "set"])
-    parser.add_argument("--steps", nargs="+", type=int, default=[1000, 3000], help="training budgets")
+    parser.add_argument(
+        "--steps", nargs="+", type=int, default=[3000, 12000], help="training budgets (the longest: summary)"
+    )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument(
         "--variants",

@@ -12,8 +12,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap():
     from identifiability import summary_lines
 
-    def run(method, r2_mass, r2_length, multi, steps=1000, encoder="set"):
+    def run(method, r2_mass, r2_length, multi, steps=1000, encoder="set", gaps=(0.5, 0.8)):
         probes = {"ridge": {"mass": {"held_out": r2_mass}, "length": {"held_out": r2_length}}, "mlp": {}}
+        probes["disentanglement"] = dict(zip(("mass", "length"), gaps, strict=True))
         prediction = {"rest": {"multi_step_mse": multi}, "start": {"multi_step_mse": multi}}
         return {"env": "pendulum_m_l", "method": method, "encoder": encoder, "steps": steps,
                 "probes": probes, "prediction": prediction}  # fmt: skip
@@ -24,7 +25,13 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
         run("none", 0.0, 0.0, 1.0, encoder="none"),
         run("oracle", 1.0, 1.0, 0.2, encoder="oracle"),
     ]
-    assert summary_lines(results) == ["\nmin_r2_train=0.720", "min_gap_closed=0.750"]  # (1 - .4) / (1 - .2)
+    # (1 - .4) / (1 - .2) closed; the smaller per-confounder head gap of the summarised domino
+    expected = ["\nmin_r2_train=0.720", "min_gap_closed=0.750", "min_disentanglement=0.500"]
+    assert summary_lines(results) == expected
+    seed1 = {**run("domino", 0.72, 0.95, 0.4, gaps=(0.3, 0.9)), "seed": 1}
+    assert summary_lines([*results, seed1])[-1] == "min_disentanglement=0.400"  # seeds averaged
+    longer = [run(m, 0.0, 0.0, 9.0, steps=12000, encoder=m) for m in ("none", "oracle")]
+    assert summary_lines([*results, *longer]) == expected  # none and oracle at domino's own steps
     variant = {**run("domino", 0.99, 0.99, 0.2), "variant": {"infonce_weight": 0.3}}
     assert summary_lines([*results, variant]) == summary_lines(results)  # the presets' defaults only
     flat = run("domino", 0.99, 0.99, 0.2, encoder="mlp", steps=12000)  # longer, but not the default

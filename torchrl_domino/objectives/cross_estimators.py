@@ -13,7 +13,22 @@
   (detached) pairs, ``loss_cross_critic``; the encoder minimises the estimate through ``q`` with ``q``'s
   parameters held fixed, so the two objectives never mix. Contexts are compared on the unit sphere, the
   geometry the InfoNCE critics use, so rescaling a head cannot fake independence.
+* ``hsic``: the Hilbert–Schmidt independence criterion (Gretton et al., ALT 2005) between each pair
+  of heads over the batch's anchors, with Gaussian kernels at the median-distance bandwidth; the
+  *biased* (V-statistic) estimator ``tr(K H L H) / (B − 1)²``, which is ≥ 0 and, for a characteristic
+  kernel, 0 in the population only under independence. It has no critic to train: it measures
+  dependence of any form, where the cosine critic measures alignment. Its values are small (a
+  deterministic relation between two heads scores about 0.1–0.3), so its weight matters.
+* ``nhsic``: HSIC normalised by the heads' self-HSIC (kernel alignment, CKA), in [0, 1]: 1 for heads
+  equal up to the kernel's invariances (rotation, scale through the median bandwidth).
+* ``dcor``: the squared distance correlation (Székely et al., 2007; the V-statistic), in [0, 1] and 0
+  in the population only under independence: the normalised HSIC of the distance kernel, with no
+  bandwidth at all.
 * ``none``: no cross term (the decomposition without the disentangling pressure, for ablations).
+
+The last three are batch statistics, written per sample so that ``reduction`` applies as to every
+other term: row ``b`` holds ``b``'s share of the centred inner product, and the rows' mean is the
+statistic. They read only the anchors' contexts, so their gradient reaches g_φ and nothing else.
 """
 
 from __future__ import annotations
@@ -22,7 +37,8 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call
 
-CROSS_ESTIMATORS = ("paper", "floor", "club", "none")
+CROSS_ESTIMATORS = ("paper", "floor", "club", "hsic", "nhsic", "dcor", "cca", "none")
+KERNEL_ESTIMATORS = ("hsic", "nhsic", "dcor", "cca")  # batch statistics of the anchors' contexts alone
 
 
 def check_cross_estimator(name: str) -> str:
@@ -102,3 +118,80 @@ def club_terms(critic: PairwiseGaussianCritic, context: Tensor) -> tuple[Tensor,
     cross = context.new_zeros(context.shape[0], num_contexts, num_contexts)
     cross[:, i, j] = estimate
     return cross, nll
+
+
+def _pairwise_squared_distances(heads: Tensor) -> Tensor:
+    """``[N, B, m]`` -> ``[N, B, B]``, exactly 0 on the diagonal (a clamped square root has no NaN
+    gradient there)."""
+    difference = heads.unsqueeze(2) - heads.unsqueeze(1)
+    return difference.pow(2).sum(-1)
+
+
+def gaussian_grams(heads: Tensor) -> Tensor:
+    """``exp(−‖x − x'‖² / (2σ²))`` per head, ``[N, B, B]`` from ``[N, B, m]``, with σ each head's
+    median pairwise distance over the batch (held fixed in the gradient: a bandwidth, not a feature)."""
+    squared = _pairwise_squared_distances(heads)
+    rows = heads.shape[1]
+    off_diagonal = ~torch.eye(rows, dtype=torch.bool, device=heads.device)
+    median = squared.detach()[:, off_diagonal].median(-1).values.clamp_min(1e-12)  # [N] (σ²)
+    return torch.exp(-squared / (2 * median.reshape(-1, 1, 1)))
+
+
+def distance_grams(heads: Tensor) -> Tensor:
+    """``−‖x − x'‖`` per head, ``[N, B, B]``: the kernel whose normalised HSIC is distance correlation
+    (Sejdinovic et al., 2013; the constant of the full kernel cancels in the centring)."""
+    return -_pairwise_squared_distances(heads).clamp_min(1e-12).sqrt()
+
+
+def whitened(heads: Tensor, relative_eps: float = 1e-4) -> Tensor:
+    """Each head's batch of vectors ``[N, B, m]`` centred and whitened (identity covariance over the
+    batch), through Cholesky; the gradient flows through the statistics.
+
+    Why: a kernel at one bandwidth sees a head's high-variance directions and is blind to one with a
+    thousandth of the variance, where a probe (or the dynamics) still reads a confounder perfectly.
+    Without this, the encoder hides each confounder in a low-variance direction of every head and
+    the kernel reads independence (measured on the synthetic two-gain system of the tests). Whitened,
+    every direction a linear read can use counts alike. ``relative_eps`` of the mean variance is added
+    to the covariance, so a dead direction is not blown up into noise.
+    """
+    centred = heads - heads.mean(-2, keepdim=True)
+    rows, dim = heads.shape[-2], heads.shape[-1]
+    covariance = centred.transpose(-2, -1) @ centred / (rows - 1)  # [N, m, m]
+    scale = covariance.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(1e-12)  # [N]
+    eye = torch.eye(dim, dtype=heads.dtype, device=heads.device)
+    cholesky = torch.linalg.cholesky(covariance + relative_eps * scale.reshape(-1, 1, 1) * eye)
+    return torch.linalg.solve_triangular(cholesky, centred.transpose(-2, -1), upper=False).transpose(-2, -1)
+
+
+def _centred(gram: Tensor) -> Tensor:
+    """``H K H`` with ``H = I − 11ᵀ/B``, for ``[N, B, B]``."""
+    gram = gram - gram.mean(-1, keepdim=True)
+    return gram - gram.mean(-2, keepdim=True)
+
+
+def kernel_dependence_terms(context: Tensor, estimator: str) -> Tensor:
+    """Per-sample cross terms ``[B, N, N]`` (zero diagonal, symmetric) of ``estimator`` ∈
+    :data:`KERNEL_ESTIMATORS`, from the anchors' contexts ``[B, N, m]``; each pair's mean over the
+    rows is its statistic (HSIC, normalised HSIC or dCor²). Computed in float32 whatever the autocast.
+    """
+    if estimator not in KERNEL_ESTIMATORS:
+        raise ValueError(f"estimator={estimator!r} is not one of {', '.join(KERNEL_ESTIMATORS)}")
+    rows = context.shape[0]
+    with torch.autocast(context.device.type, enabled=False):
+        heads = whitened(context.float().transpose(0, 1))  # [N, B, m]
+        if estimator == "cca":
+            grams = heads @ heads.transpose(-2, -1)  # linear kernel of whitened heads
+        else:
+            grams = distance_grams(heads) if estimator == "dcor" else gaussian_grams(heads)
+        centred = _centred(grams)
+        # row b's share of <K̃_i, K̃_j>: its mean over b is the inner product / B
+        shares = torch.einsum("ibc,jbc->bij", centred, centred)  # [B, N, N]
+        if estimator in ("hsic", "cca"):
+            cross = shares * rows / (rows - 1) ** 2
+        else:
+            self_inner = centred.pow(2).sum((-2, -1))  # [N]
+            norm = (self_inner.unsqueeze(0) * self_inner.unsqueeze(1)).clamp_min(1e-24).sqrt()
+            cross = shares * rows / norm
+    num_contexts = context.shape[1]
+    off_diagonal = ~torch.eye(num_contexts, dtype=torch.bool, device=context.device)
+    return cross * off_diagonal

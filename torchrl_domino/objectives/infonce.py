@@ -15,10 +15,12 @@ from torchrl.objectives import LossModule
 from torchrl_domino import keys
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
 from torchrl_domino.objectives.cross_estimators import (
+    KERNEL_ESTIMATORS,
     PairwiseGaussianCritic,
     check_cross_estimator,
     club_terms,
     floored,
+    kernel_dependence_terms,
 )
 from torchrl_domino.objectives.functional import in_batch_info_nce, info_nce
 from torchrl_domino.objectives.sub_batches import encode_sub_batches, nested_in_keys
@@ -47,7 +49,11 @@ class DecomposedInfoNCELoss(LossModule):
     :mod:`~torchrl_domino.objectives.cross_estimators`): ``"paper"`` is Eq. 8 unclamped, a lower bound
     that minimisation drives far below zero (down to about ``−2/τ``) by anti-aligning ``c_j⁺`` with
     ``c_i``; ``"floor"`` clamps each batch-mean estimate at 0; ``"club"`` is CLUB's upper bound with a
-    learned Gaussian critic, minimal at independence; ``"none"`` drops the cross terms.
+    learned Gaussian critic, minimal at independence; ``"hsic"``, ``"nhsic"`` and ``"dcor"`` are
+    kernel measures of dependence between the heads over the batch's anchors (HSIC, normalised HSIC,
+    distance correlation), ≥ 0 and 0 only under independence, read from the anchors' contexts alone;
+    ``"none"`` drops the cross terms. ``cross_weight`` multiplies the cross terms in ``L_NCE`` (the
+    paper's 1): the kernel measures are not in nats, so their weight sets the balance with Eq. 7.
 
     ``negatives`` picks where the negatives come from:
 
@@ -83,8 +89,9 @@ class DecomposedInfoNCELoss(LossModule):
     Returns a TensorDict with:
         * ``loss_infonce``: ``−L_NCE`` (batch-reduced with ``reduction``);
         * ``infonce_trajectory``: ``[N]``, each head's ``I_NCE(c_i; T)`` estimate in nats;
-        * ``infonce_cross``: ``[N, N]``, the cross estimates (zero diagonal; InfoNCE, or CLUB's with
-          ``"club"``); ``infonce_cross_sum``;
+        * ``infonce_cross``: ``[N, N]``, the cross estimates (zero diagonal; InfoNCE, CLUB's with
+          ``"club"``, the kernel statistic with ``"hsic"``, ``"nhsic"``, ``"dcor"``), unweighted;
+          ``infonce_cross_sum``;
         * ``loss_cross_critic`` (``"club"`` only): the NLL of CLUB's critic, which trains the critic
           alone (sum it with ``loss_infonce``: each reaches only its own parameters);
         * ``log_k``: ``log K``, the ceiling of each ``I_NCE(c_i; T)`` estimate (``"in_batch"``: the
@@ -138,10 +145,14 @@ class DecomposedInfoNCELoss(LossModule):
         reduction: str = "mean",
         critic_hidden_size: int = 64,
         negatives: str = "sampled",
+        cross_weight: float = 1.0,
     ) -> None:
         super().__init__()
         self.cross_estimator = check_cross_estimator(cross_estimator)
         self.negatives = check_negatives(negatives)
+        if cross_weight < 0:
+            raise ValueError(f"cross_weight={cross_weight} must be >= 0 (the cross terms are minimised)")
+        self.cross_weight = cross_weight
         # An encoder that does not declare its context_dim is checked by its first batch instead.
         context_dim = getattr(context_encoder, "context_dim", trajectory_encoder.context_dim)
         if context_dim != trajectory_encoder.context_dim:
@@ -300,12 +311,15 @@ class DecomposedInfoNCELoss(LossModule):
                     "encoder a num_contexts attribute"
                 )
             cross, critic_nll = club_terms(self.cross_critic, context)
-            per_sample = per_sample + cross.sum((-2, -1))
+            per_sample = per_sample + self.cross_weight * cross.sum((-2, -1))
             out["loss_cross_critic"] = self._reduce_loss(critic_nll)
+        elif context.shape[1] > 1 and self.cross_estimator in KERNEL_ESTIMATORS:
+            cross = kernel_dependence_terms(context, self.cross_estimator)
+            per_sample = per_sample + self.cross_weight * cross.sum((-2, -1))
         elif self._needs_cross_histories(context.shape[1]):
             cross = self._cross(context, same, others, tensordict)
             minimised = floored(cross) if self.cross_estimator == "floor" else cross
-            per_sample = per_sample + minimised.sum((-2, -1))
+            per_sample = per_sample + self.cross_weight * minimised.sum((-2, -1))
         else:
             cross = context.new_zeros(context.shape[0], context.shape[1], context.shape[1])
         return TensorDict(

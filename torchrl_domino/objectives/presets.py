@@ -110,6 +110,7 @@ def build_context_model(
     context_temperature: float = 0.1,
     cross_estimator: str = "floor",
     negatives: str = "sampled",
+    cross_weight: float = 1.0,
     infonce_weight: float = 1.0,
     prediction_weight: float = 1.0,
     encoder_factory: Callable[..., ContextEncoder] | None = None,
@@ -129,7 +130,8 @@ def build_context_model(
     ``relation_temperature``, ``relation_weight`` and ``intervention_samples`` configure the ``ria``
     preset's :class:`~torchrl_domino.objectives.RelationalInterventionLoss` (τ, its weight, M).
     ``negatives`` (``"sampled"``, the paper's, or ``"in_batch"``) is where InfoNCE's negatives come from
-    (:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss`).
+    (:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss`); ``cross_weight`` multiplies its cross
+    terms Σ_{i≠j} I(c_i; c_j) inside ``L_NCE`` (the paper's 1).
     """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)
@@ -180,6 +182,7 @@ def build_context_model(
             context_temperature,
             cross_estimator,
             negatives=negatives,
+            cross_weight=cross_weight,
         )
     relation = None
     if preset.use_relation:

@@ -134,6 +134,7 @@ class LossConfig(Instantiable):
     trajectory_temperature: float
     context_temperature: float
     cross_estimator: str
+    cross_weight: float
     negatives: str
     infonce_weight: float
     prediction_weight: float

@@ -18,6 +18,16 @@ class NonFiniteLossError(RuntimeError):
     """A loss became NaN or inf; the run stops and keeps its last good checkpoint."""
 
 
+def per_head_estimates(trajectory: Tensor, cross: Tensor) -> dict[str, float]:
+    """Each head's ``I(c_i; T)`` (``infonce_trajectory_head<i>``, nats) from ``[N]``, and each ordered
+    pair's cross estimate (``infonce_cross_head<i>_head<j>``) from ``[N, N]``: a head whose ``I(c_i; T)``
+    falls to 0 has collapsed, the trivial way to independence."""
+    out = {f"infonce_trajectory_head{i}": float(value) for i, value in enumerate(trajectory.tolist())}
+    for i, row in enumerate(cross.tolist()):
+        out.update({f"infonce_cross_head{i}_head{j}": float(v) for j, v in enumerate(row) if j != i})
+    return out
+
+
 class ContextModelUpdater:
     """Adam on a context model in Algorithm 1's order (App. B, Alg. 1):
     φ ← φ − α∇_φ L_NCE, then (φ, ϕ) ← (φ, ϕ) − α∇ L_pred (recomputed after the first step).
@@ -76,7 +86,8 @@ class ContextModelUpdater:
 
     def step(self, batch: TensorDictBase, where: str = "") -> dict[str, float]:
         """One update on a :class:`~torchrl_domino.data.ContextBatchSampler` batch; returns the losses,
-        the cross and trajectory estimates with their ceiling ``infonce_log_k`` (nats), and the norms
+        the cross and trajectory estimates with their ceiling ``infonce_log_k`` (nats; their sums and
+        :func:`per_head_estimates`' per head and per pair), and the norms
         of the context encoder's gradients from each loss (``grad_norm_infonce``,
         ``grad_norm_prediction``: how the two pull on g_φ; for ``ria``, ``grad_norm_relation`` and the
         relation loss's diagnostics).
@@ -100,6 +111,7 @@ class ContextModelUpdater:
             out["loss_infonce"] = float(infonce.detach())
             out["infonce_trajectory_sum"] = float(terms["infonce_trajectory"].sum())
             out["infonce_cross_sum"] = float(terms["infonce_cross_sum"])
+            out.update(per_head_estimates(terms["infonce_trajectory"], terms["infonce_cross"]))
             out["infonce_log_k"] = float(terms["log_k"])  # the ceiling: log K sampled, about log B in-batch
         if loss.relation_loss is not None:
             out.update(self._relation_step(batch, where))

@@ -37,6 +37,7 @@ every env of the run (continuous confounders only), for the default ``domino`` a
     python benchmarks/identifiability.py                               # 4 envs x 10 methods, a day
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino none oracle --steps 1000 3000
     python benchmarks/identifiability.py --report                      # tables from results/ only
+    python benchmarks/identifiability.py --report --spread --seeds 0 1 2 # and mean ± std over the seeds
     python benchmarks/identifiability.py --envs pendulum_m_l --methods domino --encoders set --steps 3000 \
         --variants "" infonce_weight=0.1 history_len=30 min_history=10 episodes_per_setting=1
 
@@ -513,6 +514,57 @@ def report(results: list[dict]) -> list[str]:
     return lines
 
 
+def spread(values: list[float]) -> str:
+    """``mean ± std`` over seeds (the sample std), the mean alone for one seed."""
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    center = mean(values)
+    std = math.sqrt(sum((v - center) ** 2 for v in values) / (len(values) - 1))
+    return f"{center:.2f} ± {std:.2f}"
+
+
+def spread_table(results: list[dict]) -> list[str]:
+    """One row per (env, method, variant, encoder, steps), mean ± std over its seeds: best-probe R² per
+    continuous confounder (held-out train / test settings), the per-head gap, test 5-step MSE at t ≥ H,
+    and each head's I(c_i; T) in nats (Σ_i for runs that predate the per-head log)."""
+    lines = []
+    for env in dict.fromkeys(r["env"] for r in results):
+        names = [n for n in env_info(env_id_of(env)).confounder_space.names if n not in CATEGORICAL]
+        header = ["method", "steps", "seeds", *(f"{n} R² train / test" for n in names)]
+        header += [f"{n} head gap" for n in names] + ["test 5-step (t≥H)", "I(c_i; T) per head (nats)"]
+        lines += [f"\n### {env}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        groups: dict[tuple, list[dict]] = {}
+        for r in (r for r in results if r["env"] == env and "probes" in r):
+            key = (r["method"], variant_name(r.get("variant", {})), r["encoder"], r["steps"])
+            groups.setdefault(key, []).append(r)
+        for (method, variant, encoder, steps), runs in groups.items():
+            label = f"{method} ({variant})" if variant else method
+            cells = [f"{label}, {encoder}", str(steps), ",".join(str(r["seed"]) for r in runs)]
+            for name in names:
+                train = spread([best_r2(r, name, "held_out") for r in runs])
+                cells.append(f"{train} / {spread([best_r2(r, name, 'test') for r in runs])}")
+            for name in names:
+                gaps = [r["probes"].get("disentanglement", {}).get(name) for r in runs]
+                cells.append("—" if None in gaps else spread(gaps))
+            multi = [r.get("prediction", {}).get("rest", {}).get("multi_step_mse") for r in runs]
+            cells.append("—" if None in multi else f"{mean(multi):.4f}")
+            cells.append(trajectory_terms(runs))
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def trajectory_terms(runs: list[dict]) -> str:
+    """Each head's I(c_i; T) (mean ± std over the runs) from the last 10 % of training, or ``Σ`` of them
+    for runs logged before the per-head entries existed; ``—`` without InfoNCE."""
+    losses = [r.get("last_losses", {}) for r in runs]
+    heads = sorted({k for last in losses for k in last if k.startswith("infonce_trajectory_head")})
+    if heads and all(all(h in last for h in heads) for last in losses):
+        return ", ".join(spread([last[h] for last in losses]) for h in heads)
+    if all("infonce_trajectory_sum" in last for last in losses):
+        return "Σ " + spread([last["infonce_trajectory_sum"] for last in losses])
+    return "—"
+
+
 def gradient_balance(runs: list[dict]) -> str:
     """The encoder's gradient norms from each loss over the last 10 % of training, ``"—"`` without both."""
     losses = [r.get("last_losses", {}) for r in runs]
@@ -591,6 +643,9 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="small data, 200 steps: checks that it runs")
     parser.add_argument("--report", action="store_true", help="only print the tables of results/")
+    parser.add_argument(
+        "--spread", action="store_true", help="also print mean ± std over seeds, per-head gaps and I(c_i; T)"
+    )
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the per-run JSON files go")
     args = parser.parse_args()
     args.variants = [parse_variant(text) for text in args.variants]
@@ -621,6 +676,8 @@ def main() -> None:
         path = result_path(root, run)
         if path.is_file():
             results.append(json.loads(path.read_text()))
+    if args.spread:
+        print("\n".join(spread_table(results)))
     print("\n".join(report(results)))
 
 

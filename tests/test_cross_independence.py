@@ -4,6 +4,9 @@ and the per-head estimates the updater logs."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -172,3 +175,25 @@ def test_the_updater_logs_every_heads_trajectory_term_and_every_pairs_cross_term
     pair = out["infonce_cross_head0_head1"]
     assert pair == pytest.approx(out["infonce_cross_head1_head0"], abs=1e-6) and 0 <= pair <= 1
     assert out["infonce_cross_sum"] == pytest.approx(2 * pair, abs=1e-5)
+
+
+# ------------------------------------------------------------------ a synthetic system with two gains
+
+
+def test_cca_separates_two_independent_gains_into_one_head_each_when_the_ceiling_binds():
+    """``benchmarks/two_gains.py``'s system: each head reads one gain at R² ≥ 0.9 and the other at
+    ≤ 0.2, with K = 2 (one negative). Without a cross term (``none``) both heads read both at 0.99:
+    the decomposition is the cross term's doing. With K = 16 or in-batch negatives the same loss lets
+    one head carry everything and the other nothing (docs/results.md), because
+    I(g₁, g₂; T) ≥ I(g₁; T) + I(g₂; T) for independent gains."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from two_gains import Row, train_two_heads
+
+    matrix = train_two_heads(Row("cca", "sampled", 1)).per_head
+    best = matrix.argmax(0)
+    assert set(best.tolist()) == {0, 1}, matrix  # one head per gain
+    for gain in range(2):
+        assert matrix[best[gain], gain] >= 0.9, matrix
+        assert matrix[1 - best[gain], gain] <= 0.2, matrix
+    entangled = train_two_heads(Row("none", "sampled", 1), steps=600).per_head
+    assert (entangled > 0.9).all(), entangled  # every head reads both

@@ -1,0 +1,230 @@
+"""Can a cross estimator decompose the context at all? Two independent gains, two heads, no env.
+
+The system: a 2-D state, ``s' = s + g ⊙ a`` with actions in [0.5, 1] and a gain pair ``g`` drawn per
+setting from [0.5, 2]², two independent confounders that a history of 10 transitions reads exactly.
+A two-head context encoder and its trajectory encoder are trained with :class:`DecomposedInfoNCELoss`
+alone (Eq. 6, no dynamics) on fresh batches of 128 anchors from 256 settings; then a ridge probe from
+each head alone to each gain is scored on held-out histories of new gains. Disentangled heads give
+one R² ≥ 0.9 and one ≤ 0.2 per row and per column.
+
+It isolates what the environments cannot: whether a failure is the estimator's (it cannot see the
+dependence) or the objective's (independence is reached, and one head carries everything while the
+other carries nothing). For independent confounders ``I(g₁, g₂; T) ≥ I(g₁; T) + I(g₂; T)``, so
+``Σ_i I(c_i; T)`` scores that collapse at least as high as the split, unless each head's InfoNCE
+estimate is held under its ceiling ``log K``: the grid runs K = 2 (one sampled negative), K = 16 (the
+paper's 15) and in-batch negatives (ceiling ≈ log 128). The ``split`` rows are the reference: an encoder
+built split by gain, no cross term, so its I(c_i; T) are what Eq. 6 pays the split.
+
+    python benchmarks/two_gains.py                 # the grid below, ~6 min on 2 cores
+    python benchmarks/two_gains.py --rows cca:sampled:1 none:sampled:1 --steps 1500
+
+The last line, ``best_gap=``, is the best row's smallest per-gain gap between the head that reads a
+gain best and the other head (1: perfectly decomposed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import NamedTuple
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor, nn
+
+from torchrl_domino import keys
+from torchrl_domino.machine import machine_header
+from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
+from torchrl_domino.objectives import DecomposedInfoNCELoss
+from torchrl_domino.objectives.cross_estimators import check_cross_estimator
+from torchrl_domino.objectives.infonce import check_negatives
+from torchrl_domino.probing import per_head_r2
+
+HISTORY_LEN, SETTINGS, BATCH = 10, 256, 128
+SPLIT = "split"  # not an estimator: the encoder built split by gain, the value Eq. 6 gives the split
+# estimator:negatives:K−1 (in_batch ignores K); cross weights 1 (cca: nats-like scale) and 3 (in [0, 1])
+DEFAULT_ROWS = (
+    "none:sampled:1",
+    "floor:sampled:1",
+    "cca:sampled:1",
+    "nhsic:sampled:1:3",
+    "dcor:sampled:1:3",
+    "cca:sampled:15",
+    "nhsic:sampled:15:3",
+    "cca:in_batch:0",
+    "nhsic:in_batch:0:10",
+    "split:sampled:1",
+    "split:sampled:15",
+    "split:in_batch:0",
+)
+
+
+class Row(NamedTuple):
+    estimator: str
+    negatives: str
+    num_negatives: int
+    cross_weight: float = 1.0
+
+    @classmethod
+    def parse(cls, text: str) -> Row:
+        parts = text.split(":")
+        if len(parts) not in (3, 4):
+            raise SystemExit(f"error: row {text!r} must be estimator:negatives:K-1[:cross_weight]")
+        weight = float(parts[3]) if len(parts) == 4 else 1.0
+        return cls(parts[0], parts[1], int(parts[2]), weight)
+
+    def __str__(self) -> str:
+        k = "in-batch" if self.negatives == "in_batch" else f"K={self.num_negatives + 1}"
+        return f"{self.estimator} (w={self.cross_weight:g}), {k}"
+
+
+def gain_histories(gains: Tensor, generator: torch.Generator) -> Tensor:
+    """Histories ``[n, H, 6]`` of slots ``(s, a, s' − s)``, one gain pair ``gains`` ``[n, 2]`` each."""
+    shape = (gains.shape[0], HISTORY_LEN, 2)
+    state = torch.randn(shape, generator=generator)
+    action = 0.5 + 0.5 * torch.rand(shape, generator=generator)
+    delta = gains.unsqueeze(1) * action + 0.01 * torch.randn(shape, generator=generator)
+    return torch.cat([state, action, delta], -1)
+
+
+def draw_gains(size: int, generator: torch.Generator) -> Tensor:
+    return 0.5 + 1.5 * torch.rand(size, 2, generator=generator)
+
+
+def gain_batch(pool: Tensor, generator: torch.Generator, num_negatives: int, size: int = BATCH) -> TensorDict:
+    """Anchors, same-setting positives and same-episode histories from ``pool`` ``[S, 2]``, with the
+    ``setting_id`` and ``traj_ids`` the in-batch form masks by (every anchor its own episode), and
+    ``num_negatives`` segments and other-episode histories of other settings per anchor (sampled form).
+    """
+    setting = torch.randint(0, pool.shape[0], (size,), generator=generator)
+
+    def part(gains: Tensor, ids: Tensor) -> TensorDict:
+        shape = ids.shape
+        histories = gain_histories(gains.reshape(-1, 2), generator).reshape(*shape, HISTORY_LEN, 6)
+        mask = torch.ones(*shape, HISTORY_LEN, dtype=torch.bool)
+        return TensorDict({keys.HISTORY: histories, keys.HISTORY_MASK: mask, keys.SETTING_ID: ids}, shape)
+
+    td = part(pool[setting], setting).set(keys.TRAJ_IDS, torch.arange(size))
+    td[keys.POSITIVE] = part(pool[setting], setting)
+    td[keys.SAME_EPISODE] = part(pool[setting], setting)
+    if num_negatives:
+        shift = torch.randint(1, pool.shape[0], (size, num_negatives), generator=generator)
+        other = (setting.unsqueeze(1) + shift) % pool.shape[0]  # never the anchor's own setting
+        td[keys.NEGATIVES] = part(pool[other], other)
+        td[keys.OTHER_EPISODES] = part(pool[other], other)
+    return td
+
+
+class Trained(NamedTuple):
+    per_head: Tensor  # [2 heads, 2 gains], held-out ridge R²
+    trajectory: list[float]  # each head's I(c_i; T), nats, mean of the last 10 % of steps
+    cross: float  # the cross statistic of the pair, same window
+    log_k: float
+    seconds: float
+
+
+class SplitByGain(nn.Module):
+    """The decomposition built in: head i is an encoder of gain i's coordinates ``(s_i, a_i, Δs_i)``
+    alone, so each head can carry only its gain. Its I(c_i; T) terms are what Eq. 6 gives the split."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.heads = nn.ModuleList(
+            ContextEncoder(1, 1, history_len=HISTORY_LEN, num_contexts=1, context_dim=10).module
+            for _ in range(2)
+        )
+
+    def forward(self, history: Tensor, mask: Tensor, slots: Tensor | None = None) -> Tensor:
+        columns = ([0, 2, 4], [1, 3, 5])  # slot layout (s, a, s' − s), 2-D each
+        return torch.cat(
+            [head(history[..., c], mask) for head, c in zip(self.heads, columns, strict=True)], -2
+        )
+
+
+def train_two_heads(row: Row, steps: int = 1500, seed: int = 0) -> Trained:
+    """A two-head encoder trained on the two-gain system with ``row``'s loss; its head × gain matrix.
+    ``row.estimator == "split"``: the :class:`SplitByGain` encoder, no cross term."""
+    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    pool = draw_gains(SETTINGS, generator)
+    encoder = ContextEncoder(2, 2, history_len=HISTORY_LEN, num_contexts=2, context_dim=10)
+    split = row.estimator == SPLIT
+    if split:
+        encoder.module = SplitByGain()
+    trajectory_encoder = TrajectoryEncoder(2, 2, HISTORY_LEN, 10)
+    loss = DecomposedInfoNCELoss(
+        encoder,
+        trajectory_encoder,
+        cross_estimator="none" if split else row.estimator,
+        negatives=row.negatives,
+        cross_weight=row.cross_weight,
+    )
+    optimizer = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    num_negatives = row.num_negatives if loss.reads_sampled_negatives else 0
+    tail = max(steps // 10, 1)
+    trajectory, cross, log_k = torch.zeros(2), 0.0, 0.0
+    start = time.perf_counter()
+    for step in range(steps):
+        out = loss(gain_batch(pool, generator, num_negatives))
+        optimizer.zero_grad()
+        out["loss_infonce"].backward()
+        optimizer.step()
+        if step >= steps - tail:
+            trajectory += out["infonce_trajectory"].detach() / tail
+            cross += float(out["infonce_cross"][0, 1]) / tail
+            log_k += float(out["log_k"]) / tail
+    seconds = time.perf_counter() - start
+
+    def probe_set(size: int, probe_seed: int) -> tuple[Tensor, Tensor]:
+        g = torch.Generator().manual_seed(1000 + probe_seed)
+        gains = draw_gains(size, g)
+        mask = torch.ones(size, HISTORY_LEN, dtype=torch.bool)
+        with torch.no_grad():
+            return encoder.module(gain_histories(gains, g), mask), gains
+
+    matrix = per_head_r2(*probe_set(2000, 1), *probe_set(1000, 2))
+    return Trained(matrix, trajectory.tolist(), cross, log_k, seconds)
+
+
+def gap(matrix: Tensor) -> float:
+    """The smaller, over the gains, of (best head's R² − the other head's); a negative number when one
+    head is best at both."""
+    best = matrix.argmax(0)
+    if best[0] == best[1]:
+        return -float((matrix[best[0]] - matrix[1 - best[0]]).min())
+    return float(min(matrix[best[g], g] - matrix[1 - best[g], g] for g in range(2)))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), help="estimator:negatives:K-1[:w]")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    rows = [Row.parse(text) for text in args.rows]
+    for row in rows:  # a bad name fails here, in one line, before any training
+        try:
+            if row.estimator != SPLIT:
+                check_cross_estimator(row.estimator)
+            check_negatives(row.negatives)
+        except ValueError as error:
+            raise SystemExit(f"error: row {row}: {error}") from None
+    print(machine_header())
+    print("| row | head 0: g₁ / g₂ | head 1: g₁ / g₂ | I(c_i; T) per head | log K | cross | gap | s |")
+    print("|---|---|---|---|---|---|---|---|")
+    gaps = []
+    for row in rows:
+        trained = train_two_heads(row, args.steps, args.seed)
+        m = trained.per_head.tolist()
+        gaps.append(gap(trained.per_head))
+        print(
+            f"| {row} | {m[0][0]:.2f} / {m[0][1]:.2f} | {m[1][0]:.2f} / {m[1][1]:.2f} | "
+            f"{trained.trajectory[0]:.2f}, {trained.trajectory[1]:.2f} | {trained.log_k:.2f} | "
+            f"{trained.cross:.3f} | {gaps[-1]:.2f} | {trained.seconds:.0f} |",
+            flush=True,
+        )
+    print(f"best_gap={max(gaps):.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -24,11 +24,17 @@
 * ``dcor``: the squared distance correlation (Székely et al., 2007; the V-statistic), in [0, 1] and 0
   in the population only under independence: the normalised HSIC of the distance kernel, with no
   bandwidth at all.
+* ``cca``: HSIC of the linear kernel on whitened heads, ``Σ_k ρ_k²``, the sum of the squared canonical
+  correlations between two heads (``m`` for a copy, about ``m²/B`` for independent heads): blind to
+  nonlinear dependence, but one term per canonical direction, so not diluted by a head's independent
+  directions as a kernel on all ``m`` dimensions is.
 * ``none``: no cross term (the decomposition without the disentangling pressure, for ablations).
 
-The last three are batch statistics, written per sample so that ``reduction`` applies as to every
-other term: row ``b`` holds ``b``'s share of the centred inner product, and the rows' mean is the
-statistic. They read only the anchors' contexts, so their gradient reaches g_φ and nothing else.
+These four are batch statistics of each head's vectors centred and whitened over the batch
+(:func:`whitened`), written per sample so that ``reduction`` applies as to every other term: row ``b``
+holds ``b``'s share of the centred inner product, and the rows' mean is the statistic. They read only
+the anchors' contexts, so their gradient reaches g_φ and nothing else. What none of them can prevent,
+the collapse of all but one head, is measured in ``benchmarks/two_gains.py`` (docs/results.md).
 """
 
 from __future__ import annotations
@@ -150,7 +156,7 @@ def whitened(heads: Tensor, relative_eps: float = 1e-4) -> Tensor:
     Why: a kernel at one bandwidth sees a head's high-variance directions and is blind to one with a
     thousandth of the variance, where a probe (or the dynamics) still reads a confounder perfectly.
     Without this, the encoder hides each confounder in a low-variance direction of every head and
-    the kernel reads independence (measured on the synthetic two-gain system of the tests). Whitened,
+    the kernel reads independence (measured with ``benchmarks/two_gains.py``). Whitened,
     every direction a linear read can use counts alike. ``relative_eps`` of the mean variance is added
     to the covariance, so a dead direction is not blown up into noise.
     """
@@ -172,7 +178,7 @@ def _centred(gram: Tensor) -> Tensor:
 def kernel_dependence_terms(context: Tensor, estimator: str) -> Tensor:
     """Per-sample cross terms ``[B, N, N]`` (zero diagonal, symmetric) of ``estimator`` ∈
     :data:`KERNEL_ESTIMATORS`, from the anchors' contexts ``[B, N, m]``; each pair's mean over the
-    rows is its statistic (HSIC, normalised HSIC or dCor²). Computed in float32 whatever the autocast.
+    rows is its statistic (HSIC, normalised HSIC, dCor² or Σ ρ²). In float32 whatever the autocast.
     """
     if estimator not in KERNEL_ESTIMATORS:
         raise ValueError(f"estimator={estimator!r} is not one of {', '.join(KERNEL_ESTIMATORS)}")

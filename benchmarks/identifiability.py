@@ -59,10 +59,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from statistics import fmean as mean
 from typing import NamedTuple
 
 import torch
@@ -518,9 +520,7 @@ def spread(values: list[float]) -> str:
     """``mean ± std`` over seeds (the sample std), the mean alone for one seed."""
     if len(values) == 1:
         return f"{values[0]:.2f}"
-    center = mean(values)
-    std = math.sqrt(sum((v - center) ** 2 for v in values) / (len(values) - 1))
-    return f"{center:.2f} ± {std:.2f}"
+    return f"{mean(values):.2f} ± {statistics.stdev(values):.2f}"
 
 
 def spread_table(results: list[dict]) -> list[str]:
@@ -618,11 +618,6 @@ def summary_lines(results: list[dict]) -> list[str]:
         f"min_gap_closed={shown(min_gap)}",
         f"min_disentanglement={shown(min_disentanglement)}",
     ]
-
-
-def mean(values) -> float:
-    values = list(values)
-    return sum(values) / len(values)
 
 
 def main() -> None:

@@ -67,9 +67,9 @@ def test_kernel_estimators_see_dependence_that_the_cosine_critic_reads_as_none_o
 
 @pytest.mark.parametrize("estimator", KERNEL_ESTIMATORS)
 def test_a_confounder_hidden_in_a_low_variance_direction_is_still_seen(estimator):
-    """Both heads carry one latent in a direction with a 30th of the spread of independent noise dims: a
-    Gaussian kernel on the raw vectors reads it as independent (0.064 against 0.064 for nhsic); on the
-    whitened heads it reads 1.5× (dcor) to 2.7× (cca) the unrelated pair's value."""
+    """Both heads carry one latent in a direction with a 30th of the spread of independent noise dims,
+    which a kernel at the median bandwidth of the raw vectors barely sees; on the whitened heads every
+    estimator reads the pair above the unrelated one (1.5× for dcor up to 2.7× for cca)."""
     g = torch.Generator().manual_seed(2)
     latent = torch.rand(BATCH, 1, generator=g)
 

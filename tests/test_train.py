@@ -126,6 +126,7 @@ def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
             ["loss.negatives=inbatch"],
             "loss.negatives: negatives='inbatch' is not allowed; choose one of sampled,",
         ),
+        (["loss.cross_weight=-1"], "loss.cross_weight: cross_weight=-1.0 must be >= 0"),
         (
             ["loss.cross_estimator=hsik"],
             "loss.cross_estimator: cross_estimator='hsik' is not allowed; choose one",

@@ -47,6 +47,12 @@ CROSS_ESTIMATORS = ("paper", "floor", "club", "hsic", "nhsic", "dcor", "cca", "n
 KERNEL_ESTIMATORS = ("hsic", "nhsic", "dcor", "cca")  # batch statistics of the anchors' contexts alone
 
 
+def check_cross_weight(weight: float) -> float:
+    if weight < 0:
+        raise ValueError(f"cross_weight={weight} must be >= 0 (the cross terms are minimised)")
+    return weight
+
+
 def check_cross_estimator(name: str) -> str:
     if name not in CROSS_ESTIMATORS:
         raise ValueError(

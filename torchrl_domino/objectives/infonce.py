@@ -18,6 +18,7 @@ from torchrl_domino.objectives.cross_estimators import (
     KERNEL_ESTIMATORS,
     PairwiseGaussianCritic,
     check_cross_estimator,
+    check_cross_weight,
     club_terms,
     floored,
     kernel_dependence_terms,
@@ -49,9 +50,10 @@ class DecomposedInfoNCELoss(LossModule):
     :mod:`~torchrl_domino.objectives.cross_estimators`): ``"paper"`` is Eq. 8 unclamped, a lower bound
     that minimisation drives far below zero (down to about ``−2/τ``) by anti-aligning ``c_j⁺`` with
     ``c_i``; ``"floor"`` clamps each batch-mean estimate at 0; ``"club"`` is CLUB's upper bound with a
-    learned Gaussian critic, minimal at independence; ``"hsic"``, ``"nhsic"`` and ``"dcor"`` are
-    kernel measures of dependence between the heads over the batch's anchors (HSIC, normalised HSIC,
-    distance correlation), ≥ 0 and 0 only under independence, read from the anchors' contexts alone;
+    learned Gaussian critic, minimal at independence; ``"hsic"``, ``"nhsic"``, ``"dcor"`` and ``"cca"``
+    are kernel measures of dependence between the whitened heads over the batch's anchors (HSIC,
+    normalised HSIC, distance correlation, Σ of squared canonical correlations), ≥ 0 and 0 only under
+    independence (``cca``: linear independence), read from the anchors' contexts alone;
     ``"none"`` drops the cross terms. ``cross_weight`` multiplies the cross terms in ``L_NCE`` (the
     paper's 1): the kernel measures are not in nats, so their weight sets the balance with Eq. 7.
 
@@ -90,7 +92,8 @@ class DecomposedInfoNCELoss(LossModule):
         * ``loss_infonce``: ``−L_NCE`` (batch-reduced with ``reduction``);
         * ``infonce_trajectory``: ``[N]``, each head's ``I_NCE(c_i; T)`` estimate in nats;
         * ``infonce_cross``: ``[N, N]``, the cross estimates (zero diagonal; InfoNCE, CLUB's with
-          ``"club"``, the kernel statistic with ``"hsic"``, ``"nhsic"``, ``"dcor"``), unweighted;
+          ``"club"``, the kernel statistic with ``"hsic"``, ``"nhsic"``, ``"dcor"``, ``"cca"``),
+          unweighted;
           ``infonce_cross_sum``;
         * ``loss_cross_critic`` (``"club"`` only): the NLL of CLUB's critic, which trains the critic
           alone (sum it with ``loss_infonce``: each reaches only its own parameters);
@@ -150,9 +153,7 @@ class DecomposedInfoNCELoss(LossModule):
         super().__init__()
         self.cross_estimator = check_cross_estimator(cross_estimator)
         self.negatives = check_negatives(negatives)
-        if cross_weight < 0:
-            raise ValueError(f"cross_weight={cross_weight} must be >= 0 (the cross terms are minimised)")
-        self.cross_weight = cross_weight
+        self.cross_weight = check_cross_weight(cross_weight)
         # An encoder that does not declare its context_dim is checked by its first batch instead.
         context_dim = getattr(context_encoder, "context_dim", trajectory_encoder.context_dim)
         if context_dim != trajectory_encoder.context_dim:

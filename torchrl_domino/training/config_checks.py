@@ -31,7 +31,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
 from torchrl_domino.compute_dtype import check_compute_dtype
-from torchrl_domino.objectives.cross_estimators import check_cross_estimator
+from torchrl_domino.objectives.cross_estimators import check_cross_estimator, check_cross_weight
 from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.training.config_schema import register_schemas
 from torchrl_domino.training.envs import (
@@ -246,14 +246,15 @@ _VALUE_CHECKS: dict[str, Callable[[Any], object]] = {
     "planner.compute_dtype": partial(check_compute_dtype, name="planner.compute_dtype"),
     "algo.compute_dtype": partial(check_compute_dtype, name="algo.compute_dtype"),
     "loss.cross_estimator": check_cross_estimator,
+    "loss.cross_weight": check_cross_weight,
     "loss.negatives": check_negatives,
 }
 
 
 def _check_values(cfg: DictConfig) -> None:
-    """A bad ``planner.compute_dtype``, ``algo.compute_dtype``, ``loss.cross_estimator`` or
-    ``loss.negatives``: one line before the run directory exists (nothing is measured here; ``auto``
-    is resolved when the run builds its parts)."""
+    """A bad ``planner.compute_dtype``, ``algo.compute_dtype``, ``loss.cross_estimator``,
+    ``loss.cross_weight`` or ``loss.negatives``: one line before the run directory exists (nothing is
+    measured here; ``auto`` is resolved when the run builds its parts)."""
     for name, check in _VALUE_CHECKS.items():
         value = OmegaConf.select(cfg, name, default=None)
         if value is None:

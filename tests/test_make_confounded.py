@@ -191,7 +191,7 @@ def test_registration_works_through_gymnasium_make_and_our_factory(registered):
     register_confounded(name, "Walker2d-v5", train={"mass": (0.6,)})  # other arguments: replaced
     assert gym.make(name).unwrapped.confounder_space.train["mass"] == (0.6,)
 
-    factory = DominoEnvFactory(name, episode_len=5, history_len=3, num_workers=1)
+    factory = DominoEnvFactory(name, episode_len=5, history_len=3, num_envs=1)
     assert factory.info().confounder_space.train["mass"] == (0.6,) and factory.info().reward_fn is None
     torchrl_env = make_env(name, episode_len=5, history_len=3, settings={"mass": 0.6, "damping": 1.6})
     rollout = torchrl_env.rollout(5)

@@ -248,7 +248,7 @@ def test_pearl_learns_to_beat_a_random_policy_on_an_easy_setting(tmp_path):
     torch.manual_seed(0)
     nominal = {"mass": 1.0, "length": 1.0}
     factory = DominoEnvFactory(
-        env_id="domino_envs/Pendulum-m-l-v0", episode_len=200, history_len=1, num_workers=1
+        env_id="domino_envs/Pendulum-m-l-v0", episode_len=200, history_len=1, num_envs=1
     )
     trainer = PEARLTrainer(
         factory, None, tmp_path, total_frames=2600, hidden_sizes=(64, 64), encoder_hidden_sizes=(32,),

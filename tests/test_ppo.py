@@ -143,7 +143,7 @@ def test_a_nan_ppo_loss_stops_the_run_before_any_step(tmp_path, smoke):
 
 @pytest.mark.parametrize("env", group_options("env"))
 def test_ppo_runs_on_every_env(env, tmp_path, smoke):
-    cfg = compose_config(["recipe=ppo_domino", f"env={env}", *smoke, "logger=none", "env.num_workers=1"])
+    cfg = compose_config(["recipe=ppo_domino", f"env={env}", *smoke, "logger=none", "env.num_envs=1"])
     trainer = build_trainer(cfg, tmp_path)
     results = trainer.train()
     assert trainer.counters.frames == 160 and len(results) == 3

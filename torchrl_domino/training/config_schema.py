@@ -62,7 +62,7 @@ class EnvConfig(Target):
     env_id: str
     episode_len: int
     history_len: int
-    num_workers: int
+    num_envs: int
 
 
 @dataclass(kw_only=True)

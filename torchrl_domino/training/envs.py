@@ -1,12 +1,12 @@
-"""The env stacks the recipes build: one domino env with its transforms, batched for collection and
-evaluation.
+"""The env stacks the recipes build: one domino env with its transforms, alone or as a vector of copies.
 
 Every env is ``GymEnv`` → ``ConfounderSampler`` → ``DoubleToFloat`` → ``HistoryStack`` (the flow of
-``docs/architecture.md``). The model-free recipe collects with copies in a ``ParallelEnv`` so both
-cores step physics. Where the CEM planner acts, it is the cost, not the physics: model-based collection
-runs one copy per trajectory of an iteration in a ``SerialEnv``, and evaluation one copy per evaluated
-setting, so that each planner call plans every env at once (a batch of B envs costs far less than B
-calls, ``docs/performance.md``; a process per env would cost more memory than it saves time).
+``docs/architecture.md``). Wherever several copies run at once (PPO's collection, model-based
+collection, one copy per evaluated setting) they are one gymnasium ``SyncVectorEnv`` in this process,
+wrapped once by TorchRL, with the transforms on the whole batch: one TorchRL step, one policy call
+and one encoder call per step for all copies, where a ``SerialEnv`` paid TorchRL's per-env step
+overhead for every copy and a ``ParallelEnv`` added inter-process copies on top (docs/performance.md,
+"PPO's throughput").
 """
 
 from __future__ import annotations
@@ -16,12 +16,25 @@ from dataclasses import dataclass
 from functools import partial
 
 import gymnasium as gym
-from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymEnv, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, GymWrapper, TransformedEnv
 
 import domino_envs
 from domino_envs import ConfounderSpace
 from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+
+
+def _domino_transforms(
+    history_len: int,
+    split: str,
+    settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None,
+    settings_shard: tuple[int, int] | None = None,
+) -> Compose:
+    return Compose(
+        ConfounderSampler(split=split, settings=settings, settings_shard=settings_shard),
+        DoubleToFloat(),
+        HistoryStack(history_len=history_len),
+    )
 
 
 def make_env(
@@ -41,63 +54,38 @@ def make_env(
     domino_envs.check_env_id(env_id)
     return TransformedEnv(
         GymEnv(env_id, max_episode_steps=episode_len),
-        Compose(
-            ConfounderSampler(split=split, settings=settings, settings_shard=settings_shard),
-            DoubleToFloat(),
-            HistoryStack(history_len=history_len),
-        ),
+        _domino_transforms(history_len, split, settings, settings_shard),
     )
 
 
-def _make_worker_env(
-    env_id: str, episode_len: int, history_len: int, split: str, settings_shard: tuple[int, int]
+def make_vector_env(
+    env_id: str,
+    episode_len: int,
+    history_len: int,
+    num_envs: int,
+    split: str = "train",
+    settings: Sequence[Mapping[str, float]] | None = None,
 ) -> TransformedEnv:
-    return make_env(env_id, episode_len, history_len, split, settings_shard=settings_shard)
+    """``num_envs`` copies of :func:`make_env`'s env as one env of ``batch_size == [num_envs]``.
 
+    A gymnasium ``SyncVectorEnv`` steps the copies in this process, in ``AutoresetMode.DISABLED`` so
+    that TorchRL resets exactly the copies that are done (``"_reset"``), and the transforms act on the
+    whole batch. Copy ``i`` is what ``make_env`` would give with ``settings_shard=(i, num_envs)``,
+    seeded with the vector's seed ``+ i``: it draws random settings of ``split``, or, with
+    ``settings``, cycles through entries ``i, i + num_envs, …`` (one setting per copy when
+    ``len(settings) == num_envs``), so one :func:`~torchrl_domino.transforms.schedule_settings` call
+    spreads a schedule over the copies. A policy acts on all copies in one call.
 
-def make_collection_env(
-    env_id: str, episode_len: int, history_len: int, num_workers: int, split: str = "train"
-) -> EnvBase:
-    """``num_workers`` copies in a ``ParallelEnv`` (a plain env when ``num_workers == 1``).
-
-    They draw random settings of ``split``; worker ``i`` holds ``settings_shard=(i, num_workers)``, so
-    :func:`~torchrl_domino.transforms.schedule_settings` gives each worker its own part of a schedule.
+    Why not ``GymEnv(env_id, num_envs=N)``: TorchRL builds an ``AsyncVectorEnv`` there, one process
+    per copy, whose inter-process copies cost more than these envs' physics.
     """
-    if num_workers == 1:
-        return make_env(env_id, episode_len, history_len, split)
-    return ParallelEnv(
-        num_workers,
-        partial(_make_worker_env, env_id, episode_len, history_len, split),
-        create_env_kwargs=[{"settings_shard": (i, num_workers)} for i in range(num_workers)],
-        mp_start_method="fork",
-    )
-
-
-def make_planning_env(
-    env_id: str, episode_len: int, history_len: int, num_envs: int, split: str = "train"
-) -> SerialEnv:
-    """``num_envs`` copies in one ``SerialEnv`` (``batch_size == [num_envs]``), drawing random settings
-    of ``split``; copy ``i`` holds ``settings_shard=(i, num_envs)``, so one
-    :func:`~torchrl_domino.transforms.schedule_settings` call gives copy ``i`` entries ``i, i + num_envs,
-    …`` of the schedule. A planner policy plans all of them in one call."""
+    domino_envs.check_env_id(env_id)
     check_positive_ints(num_envs=num_envs)
-    return SerialEnv(
-        num_envs,
-        [
-            partial(_make_worker_env, env_id, episode_len, history_len, split, (i, num_envs))
-            for i in range(num_envs)
-        ],
+    make_copy = partial(gym.make, env_id, max_episode_steps=episode_len)
+    vector = gym.vector.SyncVectorEnv(
+        [make_copy] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
     )
-
-
-def make_evaluation_env(
-    env_id: str, episode_len: int, history_len: int, settings: Sequence[Mapping[str, float]]
-) -> SerialEnv:
-    """One env per setting in ``settings``, each fixed to its setting: ``batch_size == [len(settings)]``."""
-    return SerialEnv(
-        len(settings),
-        [partial(make_env, env_id, episode_len, history_len, settings=dict(s)) for s in settings],
-    )
+    return TransformedEnv(GymWrapper(vector), _domino_transforms(history_len, split, settings))
 
 
 def confounded_env_id(
@@ -140,7 +128,8 @@ class DominoEnvFactory:
             ``domino_envs/<Name>-m-d-v<N>``).
         episode_len: steps per episode (the model-based recipe collects 200-step trajectories).
         history_len: H_past of ``HistoryStack`` (the encoder's).
-        num_workers: ``ParallelEnv`` workers for the model-free recipe's collection (one per core).
+        num_envs: copies that collect at once in the model-free recipe (one vector env); each
+            rollout is ``rollout_len`` steps of every copy.
         gym_id: any gymnasium MuJoCo id (``"Walker2d-v5"``): the env is then
             ``domino_envs.make_confounded(gym_id, train, test)``, registered (``recipes/env/mujoco.yaml``).
         train / test: with ``gym_id``, confounder name (``mass``, ``damping``) -> value set (``None``,
@@ -150,7 +139,7 @@ class DominoEnvFactory:
     env_id: str | None = None
     episode_len: int = 200
     history_len: int = 10
-    num_workers: int = 2
+    num_envs: int = 2
     gym_id: str | None = None
     train: Mapping[str, Sequence[float]] | None = None
     test: Mapping[str, Sequence[float]] | None = None
@@ -171,17 +160,26 @@ class DominoEnvFactory:
             )
         domino_envs.check_env_id(self.env_id)
         check_positive_ints(
-            "env.", episode_len=self.episode_len, history_len=self.history_len, num_workers=self.num_workers
+            "env.", episode_len=self.episode_len, history_len=self.history_len, num_envs=self.num_envs
         )
 
-    def collection_env(self, split: str = "train") -> EnvBase:
-        return make_collection_env(self.env_id, self.episode_len, self.history_len, self.num_workers, split)
+    def collection_env(self, split: str = "train") -> TransformedEnv:
+        """The model-free recipe's ``num_envs`` copies, drawing random settings of ``split``."""
+        return self.vector_env(self.num_envs, split)
 
-    def planning_env(self, num_envs: int, split: str = "train") -> SerialEnv:
-        return make_planning_env(self.env_id, self.episode_len, self.history_len, num_envs, split)
+    def planning_env(self, num_envs: int, split: str = "train") -> TransformedEnv:
+        """``num_envs`` copies, one per trajectory (model-based) or task (PEARL): copy ``i`` takes
+        entries ``i, i + num_envs, …`` of a :func:`~torchrl_domino.transforms.schedule_settings` list."""
+        return self.vector_env(num_envs, split)
 
-    def evaluation_env(self, settings: Sequence[Mapping[str, float]]) -> SerialEnv:
-        return make_evaluation_env(self.env_id, self.episode_len, self.history_len, settings)
+    def evaluation_env(self, settings: Sequence[Mapping[str, float]]) -> TransformedEnv:
+        """One copy per setting in ``settings``, each fixed to it: ``batch_size == [len(settings)]``."""
+        return self.vector_env(len(settings), settings=settings)
+
+    def vector_env(
+        self, num_envs: int, split: str = "train", settings: Sequence[Mapping[str, float]] | None = None
+    ) -> TransformedEnv:
+        return make_vector_env(self.env_id, self.episode_len, self.history_len, num_envs, split, settings)
 
     def info(self) -> EnvInfo:
         return env_info(self.env_id)

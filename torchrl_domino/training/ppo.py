@@ -147,11 +147,11 @@ class PPOTrainer(Trainer):
         super().__init__(env_factory, logger, run_dir, seed, progress)
         self.encoder = encoder
         self.encoder_info = encoder_info or {"source": "none"}
-        self.frames_per_batch = rollout_len * env_factory.num_workers
+        self.frames_per_batch = rollout_len * env_factory.num_envs
         if total_frames < self.frames_per_batch:
             raise ValueError(
-                f"algo.total_frames={total_frames} is less than one rollout: rollout_len × env.num_workers "
-                f"= {rollout_len} × {env_factory.num_workers} = {self.frames_per_batch}"
+                f"algo.total_frames={total_frames} is less than one rollout: rollout_len × env.num_envs "
+                f"= {rollout_len} × {env_factory.num_envs} = {self.frames_per_batch}"
             )
         self.total_frames = total_frames
         self.epochs = epochs

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import EnvBase, Transform
+from torchrl.envs import EnvBase, GymWrapper, Transform
 
 from domino_envs import ConfounderSpace, Setting
 from torchrl_domino import keys
@@ -25,6 +27,52 @@ __all__ = ["ConfounderSampler"]
 
 # Mixed into every seed so the sampler's stream never equals the env's own reset-noise stream.
 _SAMPLER_SALT = 0x0C0F0D
+
+
+@dataclass
+class _SettingStream:
+    """The draws of one simulator: its env, its shard of an explicit list, its generator and cycle."""
+
+    gym_env: Any
+    shard: tuple[int, int] | None
+    rng: np.random.Generator
+    cycle: Iterator[int] | None = None
+    env_rng_seen: np.random.Generator | None = None  # the env generator the last reseed came from
+
+
+def _simulators(base: EnvBase) -> list[Any]:
+    """The unwrapped domino gymnasium envs behind ``base``: itself (unbatched ``GymEnv``) or the copies
+    of a ``SyncVectorEnv`` in ``AutoresetMode.DISABLED`` (``GymWrapper`` of batch ``[N]``)."""
+    # a GymEnv forwards `unwrapped` to its gymnasium env (a batched env would forward it to workers)
+    unwrapped = base.unwrapped if isinstance(base, GymWrapper) else None
+    if base.batch_size == torch.Size([]):
+        simulators = [unwrapped]
+    elif (
+        isinstance(unwrapped, gym.vector.SyncVectorEnv)
+        and unwrapped.autoreset_mode == gym.vector.AutoresetMode.DISABLED
+        and base.batch_size == torch.Size([unwrapped.num_envs])
+    ):
+        simulators = [copy.unwrapped for copy in unwrapped.envs]
+    else:
+        raise ValueError(
+            f"ConfounderSampler needs an unbatched GymEnv or a GymWrapper of a gymnasium SyncVectorEnv "
+            f"with autoreset_mode=DISABLED, got batch_size={tuple(base.batch_size)} over "
+            f"{type(unwrapped).__name__}; in a ParallelEnv/SerialEnv put the sampler inside each worker's env"
+        )
+    if not all(hasattr(simulator, "confounder_space") for simulator in simulators):
+        raise ValueError(
+            f"ConfounderSampler needs a domino_envs environment, got {base!r}; use GymEnv('domino_envs/<id>')"
+        )
+    return simulators
+
+
+def _copy_shards(shard: tuple[int, int] | None, copies: int) -> list[tuple[int, int] | None]:
+    """Each copy's shard: the sampler's own for one simulator; copy ``i`` of ``N`` under the
+    sampler's ``(k, K)`` (``None``: ``(0, 1)``) takes ``(k·N + i, K·N)``."""
+    if copies == 1:
+        return [shard]
+    index, count = shard if shard is not None else (0, 1)
+    return [(index * copies + i, count * copies) for i in range(copies)]
 
 
 class ConfounderSampler(Transform):
@@ -68,8 +116,15 @@ class ConfounderSampler(Transform):
     They need the sampler attached to its env (``TransformedEnv(GymEnv(...), sampler)``), e.g.
     ``env.transform[0].reward_fn`` when the sampler comes first in a ``Compose``.
 
-    The sampler must sit directly on an unbatched ``GymEnv`` of a ``domino_envs`` id, because it sets
-    the physics of that simulator; in a ``ParallelEnv`` put it inside each worker's env::
+    The sampler must sit directly on the ``GymEnv`` of a ``domino_envs`` id, because it sets the physics
+    of that simulator. That env is either unbatched, or a ``GymWrapper`` around a gymnasium
+    ``SyncVectorEnv`` of ``N`` copies in ``AutoresetMode.DISABLED`` (see
+    :func:`~torchrl_domino.training.envs.make_vector_env`): then the sampler keeps one stream per
+    copy and, at a reset that names only some copies (``"_reset"``), draws a setting for exactly
+    those, so copy ``i`` sees what a separate env seeded with the vector env's seed ``+ i`` would.
+    With explicit ``settings`` copy ``i`` cycles through its own shard, ``(i, N)`` (combined with the
+    sampler's ``settings_shard=(k, K)`` as ``(k·N + i, K·N)``). In a ``ParallelEnv`` put the sampler
+    inside each worker's env::
 
         >>> def make_env():
         ...     return TransformedEnv(GymEnv("domino_envs/Pendulum-m-l-v0"), ConfounderSampler())
@@ -94,32 +149,39 @@ class ConfounderSampler(Transform):
         self.confounders_key = confounders_key
         self.setting_id_key = setting_id_key
         self._settings = self._as_setting_list(settings)
-        self._rng = np.random.default_rng(self._entropy(None))
-        self._cycle: Iterator[int] | None = None
-        self._env_rng_seen: np.random.Generator | None = None
-        self._current: tuple[torch.Tensor, torch.Tensor] | None = None
-        self._gym_env: Any = None
+        self._streams: list[_SettingStream] | None = None  # one per simulator, once attached
+        self._current: tuple[torch.Tensor, torch.Tensor] | None = None  # [*batch, n], [*batch]
 
     # -- public control -------------------------------------------------------------------------
     def set_split(self, split: str) -> None:
         """Draws random settings of ``split`` from the next reset on (dropping explicit settings)."""
         self.split = check_split(split)
         self._settings = None
-        self._cycle = None
+        self._restart_cycles()
 
     def set_settings(self, settings: Mapping[str, float] | Sequence[Mapping[str, float]]) -> None:
         """Uses a fixed setting, or cycles through a list, from the next reset on."""
         settings_list = self._as_setting_list(settings)
-        if self._gym_env is not None:
+        if self._streams is not None:
             settings_list = [self.confounder_space.validate(s) for s in settings_list or []]
         self._settings = settings_list
-        self._cycle = None
+        self._restart_cycles()
+
+    def _restart_cycles(self) -> None:
+        for stream in self._streams or ():
+            stream.cycle = None
 
     @property
     def gym_env(self) -> Any:
         """The unwrapped ``domino_envs`` gymnasium env whose physics this sampler sets (its
-        ``confounders`` are the setting in effect; ``set_confounders`` changes it)."""
+        ``confounders`` are the setting in effect; ``set_confounders`` changes it); of a vector env,
+        the first copy's (:attr:`gym_envs` has them all)."""
         return self._env()
+
+    @property
+    def gym_envs(self) -> list[Any]:
+        """Every simulator this sampler sets: one, or each copy of a vector env, in batch order."""
+        return [stream.gym_env for stream in self._attached_streams()]
 
     @property
     def confounder_space(self) -> ConfounderSpace:
@@ -153,85 +215,95 @@ class ConfounderSampler(Transform):
 
     # -- the env behind the transform ------------------------------------------------------------
     def _env(self) -> Any:
-        """The unwrapped gymnasium env whose physics the sampler sets (resolved once per parent)."""
-        if self._gym_env is None:
+        """The (first) unwrapped gymnasium env whose physics the sampler sets."""
+        return self._attached_streams()[0].gym_env
+
+    def _attached_streams(self) -> list[_SettingStream]:
+        """One stream per simulator of the parent's base env (resolved once per parent)."""
+        if self._streams is None:
             parent = self.parent
             if parent is None:
                 raise RuntimeError("ConfounderSampler is not attached to an env yet")
-            base = parent.base_env
-            if base.batch_size != torch.Size([]):
-                raise ValueError(
-                    f"ConfounderSampler needs an unbatched GymEnv, got batch_size="
-                    f"{tuple(base.batch_size)}; in a ParallelEnv/SerialEnv put the sampler inside "
-                    "each worker's env"
-                )
-            gym_env = getattr(base, "unwrapped", None)  # a GymEnv forwards it to its gymnasium env
-            if not hasattr(gym_env, "confounder_space"):
-                raise ValueError(
-                    f"ConfounderSampler needs a domino_envs environment, got {base!r}; use "
-                    "GymEnv('domino_envs/<id>')"
-                )
-            self._gym_env = gym_env
+            simulators = _simulators(parent.base_env)
+            shards = _copy_shards(self.settings_shard, len(simulators))
+            self._streams = [
+                _SettingStream(gym_env, shard, np.random.default_rng(self._entropy(None)))
+                for gym_env, shard in zip(simulators, shards, strict=True)
+            ]
             if self._settings is not None:
-                self._settings = [gym_env.confounder_space.validate(s) for s in self._settings]
-        return self._gym_env
+                self._settings = [self.confounder_space.validate(s) for s in self._settings]
+        return self._streams
 
     def set_container(self, container: Transform | EnvBase) -> None:
         super().set_container(container)
-        self._gym_env = None
+        self._streams = None
         # Check the env and the settings as soon as the env is known, before any work starts.
         if self.parent is not None:
-            self._env()
+            self._attached_streams()
 
     def reset_parent(self) -> None:
         super().reset_parent()
-        self._gym_env = None
+        self._streams = None
 
     # -- seeding ---------------------------------------------------------------------------------
     def _entropy(self, env_seed: int | None) -> list[int] | None:
         parts = [p for p in (self.seed, env_seed) if p is not None]
         return [_SAMPLER_SALT, *[int(p) % 2**128 for p in parts]] if parts else None
 
-    def _sync_seed(self, gym_env: Any) -> None:
-        """Reseeds from the env when a seed has reached it since the last reset.
+    def _sync_seed(self, stream: _SettingStream) -> None:
+        """Reseeds ``stream`` from its env when a seed has reached the env since the last reset.
 
         gymnasium builds a new ``np_random`` generator exactly when ``reset(seed=...)`` runs, so a
         changed generator object means the env was (re)seeded. The first time, an env that was never
         seeded (``_np_random`` still None) keeps the constructor-seeded stream.
         """
+        gym_env = stream.gym_env
         never_seeded = getattr(gym_env, "_np_random", None) is None
         generator = gym_env.np_random  # creates one, as gymnasium's own reset would
-        if generator is self._env_rng_seen:
+        if generator is stream.env_rng_seen:
             return
-        first_look = self._env_rng_seen is None
-        self._env_rng_seen = generator
+        first_look = stream.env_rng_seen is None
+        stream.env_rng_seen = generator
         if first_look and never_seeded:
             return
         env_seed = gym_env.np_random_seed
-        self._rng = np.random.default_rng(self._entropy(env_seed if env_seed >= 0 else None))
-        self._cycle = None
+        stream.rng = np.random.default_rng(self._entropy(env_seed if env_seed >= 0 else None))
+        stream.cycle = None
 
     # -- choosing a setting ----------------------------------------------------------------------
-    def _next_setting(self) -> Setting:
-        space: ConfounderSpace = self._env().confounder_space
+    def _next_setting(self, stream: _SettingStream) -> Setting:
+        space: ConfounderSpace = stream.gym_env.confounder_space
         if self._settings is None:
             candidates = space.settings(self.split)
-            return candidates[int(self._rng.integers(len(candidates)))]
-        if self._cycle is None:
-            self._cycle = itertools.cycle(shard_indices(len(self._settings), self.settings_shard))
-        return space.validate(self._settings[next(self._cycle)])
+            return candidates[int(stream.rng.integers(len(candidates)))]
+        if stream.cycle is None:
+            stream.cycle = itertools.cycle(shard_indices(len(self._settings), stream.shard))
+        return space.validate(self._settings[next(stream.cycle)])
 
     def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
-        gym_env = self._env()
-        self._sync_seed(gym_env)
-        setting = self._next_setting()
-        gym_env.set_confounders(setting)
-        space = gym_env.confounder_space
+        streams = self._attached_streams()
+        space = streams[0].gym_env.confounder_space
         device = self.parent.device
-        self._current = (
-            torch.tensor(space.as_vector(setting), dtype=torch.float32, device=device),
-            torch.tensor(space.setting_id(setting), dtype=torch.int64, device=device),
-        )
+        batch = self.parent.base_env.batch_size  # [] or [N] (a vector env's copies)
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if self._current is None:
+            self._current = (
+                torch.zeros((*batch, len(space)), dtype=torch.float32, device=device),
+                torch.zeros(batch, dtype=torch.int64, device=device),
+            )
+        if reset is None or not batch:
+            resetting = range(len(streams))
+        else:  # a partial reset of a vector env: only the named copies start an episode
+            resetting = reset.reshape(len(streams), -1).any(-1).nonzero().flatten().tolist()
+        vectors, ids = self._current  # written in place: every step gets clones (_write)
+        for index in resetting:
+            stream = streams[index]
+            self._sync_seed(stream)
+            setting = self._next_setting(stream)
+            stream.gym_env.set_confounders(setting)
+            row = (index,) if batch else ()
+            vectors[row] = torch.tensor(space.as_vector(setting), dtype=torch.float32, device=device)
+            ids[row] = space.setting_id(setting)
         return super()._reset_env_preprocess(tensordict)
 
     # -- writing the keys ------------------------------------------------------------------------

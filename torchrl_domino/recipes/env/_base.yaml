@@ -6,4 +6,4 @@ defaults:
 _target_: torchrl_domino.training.DominoEnvFactory
 episode_len: 200       # the model-based recipe collects 200-step trajectories (App. D.1)
 history_len: ${encoder.history_len}
-num_workers: 2         # ParallelEnv workers that collect in the PPO recipe (one per core)
+num_envs: 2            # copies that collect at once in the PPO recipe (one vector env in this process)

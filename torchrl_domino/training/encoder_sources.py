@@ -6,6 +6,7 @@ the critic only, with the encoder as a plug-and-play module.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -185,6 +186,9 @@ def frozen_encoder_from_config(
     model = build_context_model_from_config(cfg, info)
     if model.context_encoder is None:
         raise ValueError(f"loss={model.preset.name} has no context encoder; use encoder=none for plain PPO")
-    if not resuming:
+    info = {"source": "pretrain", "preset": model.preset.name}
+    if not resuming:  # a resumed run's checkpoint holds the encoder and the time it took
+        start = time.perf_counter()
         instantiate(cfg.pretrain)(model, env_factory, seed=cfg.seed, progress=cfg.progress)
-    return freeze(model.context_encoder), {"source": "pretrain", "preset": model.preset.name}
+        info["seconds"] = time.perf_counter() - start
+    return freeze(model.context_encoder), info

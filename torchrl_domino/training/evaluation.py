@@ -1,8 +1,9 @@
 """Evaluation on fixed settings: return, and one-step / multi-step prediction error of the model.
 
-One batched rollout covers every evaluated setting at once (one env per setting, see
-:func:`~torchrl_domino.training.envs.make_evaluation_env`), so the planner plans all of them in each
-call. Only the first episode of each env counts: steps after its first ``done`` are masked out.
+One batched rollout covers every evaluated setting at once (one copy of a vector env per setting, see
+:meth:`~torchrl_domino.training.envs.DominoEnvFactory.evaluation_env`), so the planner or the policy
+acts on all of them in each call. Only the first episode of each env counts: steps after its first
+``done`` are masked out.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from torchrl_domino import keys
@@ -95,22 +97,36 @@ def prediction_errors(
 @torch.no_grad()
 def rollout_first_episodes(
     env: EnvBase,
-    policy: Callable[[TensorDictBase], TensorDictBase],
+    policy: Callable[[TensorDictBase], TensorDictBase] | None,
     episode_len: int,
     progress: bool = True,
     description: str = "evaluating",
 ) -> tuple[TensorDictBase, Tensor]:
-    """One batched rollout of ``policy`` for ``episode_len`` steps in every env of ``env``, with a tqdm
-    bar over the steps: the rollout ``[B, T]`` and the mask ``[B, T]`` of each env's first episode."""
-    bar = tqdm(total=episode_len, desc=description, leave=False, disable=not progress)
-    rollout = env.rollout(
-        episode_len,
-        policy,
-        break_when_any_done=False,
-        break_when_all_done=True,
-        callback=lambda *_: bar.update(1),
-    )
-    bar.close()
+    """One batched rollout of ``policy`` (``None``: random actions) in every env of ``env``, for
+    ``episode_len`` steps or until every env has ended its first episode, with a tqdm bar over the
+    steps: the rollout ``[B, T]`` and the mask ``[B, T]`` of each env's first episode.
+
+    An env that ends early is reset (``step_and_maybe_reset``) and plays on, masked out. Why not
+    ``env.rollout(break_when_all_done=True)``: it would step only the unfinished envs, through a
+    ``"_step"`` mask that a gymnasium vector env cannot honour (it steps all its copies, and refuses to
+    step one that ended without a reset).
+    """
+    if policy is None:
+        policy = RandomPolicy(env.action_spec)
+    batch = env.batch_size
+    ended = torch.zeros(batch, dtype=torch.bool)
+    steps = []
+    tensordict = env.reset()
+    with tqdm(total=episode_len, desc=description, leave=False, disable=not progress) as bar:
+        for _ in range(episode_len):
+            tensordict.update(policy(tensordict))
+            step, tensordict = env.step_and_maybe_reset(tensordict)
+            steps.append(step)
+            bar.update(1)
+            ended |= step["next", "done"].reshape(batch)
+            if ended.all():
+                break
+    rollout = torch.stack(steps, dim=len(batch))
     return rollout, first_episode_mask(rollout["next", "done"].squeeze(-1))
 
 

@@ -1,9 +1,9 @@
 """Model-free DOMINO: PPO conditioned on a frozen context encoder (Algorithm 2, App. D.2), resumable.
 
-Built on TorchRL's own parts: a ``Collector`` over a ``ParallelEnv`` (with ``ContextTransform`` on top
-when there is an encoder), ``ProbabilisticActor`` (TanhNormal) and ``ValueOperator`` over
-(observation, context), ``GAE`` and ``IterationKLPENPPOLoss`` (the paper's KL penalty, adapted once per
-iteration as in Algorithm 2) or ``ClipPPOLoss``.
+Built on TorchRL's own parts: a ``Collector`` over one vector env of ``env.num_envs`` copies (with
+``ContextTransform`` on top when there is an encoder), ``ProbabilisticActor`` (TanhNormal) and
+``ValueOperator`` over (observation, context), ``GAE`` and ``IterationKLPENPPOLoss`` (the paper's KL
+penalty, adapted once per iteration as in Algorithm 2) or ``ClipPPOLoss``.
 
 Every update: collect ``rollout_len`` steps per env, compute advantages, then ``epochs`` passes of
 ``minibatches`` minibatches of Adam, drawn without replacement from a ``TensorDictReplayBuffer`` of the
@@ -72,6 +72,11 @@ class PPOCounters:
     next_eval_frames: int = 0
     seconds: float = 0.0
     history: list[dict[str, Any]] = field(default_factory=list)  # one entry per evaluation
+    # wall-clock per phase so far: pretrain (the encoder's, before PPO), collect, update, evaluate
+    phase_seconds: dict[str, float] = field(default_factory=dict)
+
+    def add_time(self, phase: str, seconds: float) -> None:
+        self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + seconds
 
 
 class PPOTrainer(Trainer):
@@ -158,6 +163,7 @@ class PPOTrainer(Trainer):
         self.max_grad_norm = max_grad_norm
         self.eval_every = eval_every
         self.counters = PPOCounters()
+        self.counters.add_time("pretrain", self.encoder_info.get("seconds", 0.0))
 
         context_size = 0
         if encoder is not None:
@@ -279,7 +285,10 @@ class PPOTrainer(Trainer):
             total_frames=updates * self.frames_per_batch,
             auto_register_policy_transforms=False,
         )
+        clock = time.perf_counter()
         for update, batch in enumerate(collector):
+            collected = time.perf_counter()
+            self.counters.add_time("collect", collected - clock)
             scalars = collection_scalars(batch)
             if update == updates - 1:  # the envs reset after this batch: its episodes are cut here
                 mark_last_step_truncated(batch)
@@ -287,6 +296,8 @@ class PPOTrainer(Trainer):
             self.counters.frames += batch.numel()
             self.counters.updates += 1
             bar.update(batch.numel())
+            clock = time.perf_counter()
+            self.counters.add_time("update", clock - collected)
         collector.shutdown(close_env=False)
         self.counters.next_eval_frames = self.counters.frames + self.eval_every
         self._evaluate_and_save(start, scalars)
@@ -319,5 +330,8 @@ class PPOTrainer(Trainer):
     def _evaluate_and_save(self, start: float, scalars: dict[str, float]) -> None:
         """The deterministic actor on every evaluated setting, then the checkpoint and the log."""
         env = self._evaluation_env_built()
+        clock = time.perf_counter()
         results = self.evaluate_policy(env, self.actor, self._train_settings, self._test_settings)
-        self.record_evaluation(results, start, scalars)
+        self.counters.add_time("evaluate", time.perf_counter() - clock)
+        phases = {f"time/{phase}": seconds for phase, seconds in self.counters.phase_seconds.items()}
+        self.record_evaluation(results, start, {**scalars, **phases})

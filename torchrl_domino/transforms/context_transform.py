@@ -14,9 +14,10 @@ class ContextTransform(Transform):
     """Runs ``encoder`` (g_φ, frozen) on ``history``/``history_mask`` after every reset and step and
     writes ``context`` ``[*B, N, m]`` (Algorithm 2's c_0…c_N for π(a | s, c) and V(s, c)).
 
-    Put it after ``HistoryStack``; on a ``ParallelEnv`` put it on top of the batched env, so the
-    encoder runs once per step for all workers. The collected data then carries ``context``, so the PPO
-    loss never re-encodes histories and no gradient can reach the encoder.
+    Put it after ``HistoryStack``, on top of a batched env (a vector env's copies, or a
+    ``ParallelEnv``'s workers), so the encoder runs once per step for all of them. The collected data
+    then carries ``context``, so the PPO loss never re-encodes histories and no gradient can reach the
+    encoder.
 
     TorchRL's ``ModuleTransform`` would be the built-in for this, but in 0.15 it does not run on reset
     outputs, so the first step of every episode would have no context.

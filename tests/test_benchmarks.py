@@ -115,3 +115,37 @@ def test_identifiability_spread_table_gives_mean_and_std_over_seeds_and_each_hea
         "| domino, set | 12000 | 0,1 | 0.70 ± 0.14 / 0.70 ± 0.14 | 0.90 ± 0.00 / 0.80 ± 0.00"
     )
     assert row.endswith("| 0.60 ± 0.14 | 0.00 ± 0.00 | 0.1000 | 2.10 ± 0.14, 0.50 ± 0.71 |")
+
+
+def test_the_gymnasium_floor_runs_the_trainers_own_policy(tmp_path):
+    """ppo_throughput's hand-written loop acts as the PPO actor does: the same deterministic action
+    from the same observation and history, and the TanhNormal log-probability written out."""
+    import torch
+    from ppo_throughput import GymnasiumLoop, build_ppo_trainer
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    trainer = build_ppo_trainer("pendulum_m_l", tmp_path)
+    try:
+        floor = GymnasiumLoop(trainer, None, seed=0)
+        floor.run(12)  # a history with 10 valid slots of 12 steps
+        inputs = TensorDict(
+            {
+                "observation": torch.from_numpy(floor.obs),
+                "history": torch.from_numpy(floor.history),
+                "history_mask": torch.from_numpy(floor.mask),
+            },
+            batch_size=[len(floor.envs)],
+        )
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            expected = trainer.actor(trainer.encoder(inputs))
+        action, _ = floor._act(deterministic=True)
+        assert torch.allclose(torch.from_numpy(action), expected["action"], atol=1e-5)
+        torch.manual_seed(0)
+        sampled, log_prob = floor._act(deterministic=False)
+        with torch.no_grad():
+            dist = trainer.actor.get_dist(expected)
+            reference = dist.log_prob(torch.from_numpy(sampled))
+        assert torch.allclose(log_prob, reference, atol=1e-3)
+    finally:
+        trainer.close()

@@ -17,6 +17,9 @@ that writes its context) on the same env:
   tensors (one call per step for all copies), the TanhNormal sample and its log-probability written
   out. No TorchRL, no tensordict.
 
+Each round also times one PPO update (GAE, 8 epochs × 4 minibatches) on a collected batch, per frame:
+the same code in both pipelines, shown so that ``--num-envs`` (frames per update) can be weighed.
+
 Rounds interleave the contenders (one rollout of ``rollout_len`` steps per copy, then one evaluation,
 each), so machine noise hits them alike; each reports its median. A run's mix is the paper's: every
 ``eval_every`` = 10,000 collected frames, one evaluation of ``len(settings) × episode_len`` steps. The
@@ -27,6 +30,7 @@ transforms cost nothing).
     python benchmarks/ppo_throughput.py                          # Pendulum, ~2 min on 2 cores
     python benchmarks/ppo_throughput.py --env halfcheetah_m_d    # 1000-step episodes, ~6 min
     python benchmarks/ppo_throughput.py --quick
+    python benchmarks/ppo_throughput.py --quick --num-envs 16     # more copies: fewer updates per frame
 """
 
 from __future__ import annotations
@@ -58,13 +62,14 @@ from torchrl_domino.transitions import transitions_into
 EVAL_EVERY = 10_000  # App. D.2: an evaluation every 10,000 collected frames
 
 
-def build_ppo_trainer(env: str, run_dir: Path) -> PPOTrainer:
-    """A PPO+DOMINO trainer with the paper's PPO settings; a short encoder pre-training (its weights do
-    not change what a step costs)."""
+def build_ppo_trainer(env: str, run_dir: Path, num_envs: int = 2) -> PPOTrainer:
+    """A PPO+DOMINO trainer with the paper's PPO settings and ``num_envs`` copies collecting; a short
+    encoder pre-training (its weights do not change what a step costs)."""
     cfg = compose_config(
         [
             "recipe=ppo_domino",
             f"env={env}",
+            f"env.num_envs={num_envs}",
             "logger=none",
             "progress=false",
             "pretrain.episodes=4",
@@ -179,6 +184,26 @@ def collector_round(env, actor, frames_per_batch: int) -> Callable[[], float]:
     return run
 
 
+def update_round(trainer: PPOTrainer) -> Callable[[], float]:
+    """Seconds for one PPO update (GAE, epochs × minibatches of Adam) on one collected batch."""
+    collector = Collector(
+        trainer._env_built(),
+        trainer.actor,
+        frames_per_batch=trainer.frames_per_batch,
+        total_frames=trainer.frames_per_batch,
+        auto_register_policy_transforms=False,
+    )
+    batch = next(iter(collector))
+    collector.shutdown(close_env=False)
+
+    def run() -> float:
+        start = time.perf_counter()
+        trainer._update(batch.clone())
+        return time.perf_counter() - start
+
+    return run
+
+
 def evaluation_round(trainer: PPOTrainer, env) -> Callable[[], float]:
     def run() -> float:
         start = time.perf_counter()
@@ -193,6 +218,9 @@ def main() -> None:
     parser.add_argument("--env", default="pendulum_m_l", help="a recipe env name (recipes/env/)")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1: as two runs side by side)")
+    parser.add_argument(
+        "--num-envs", type=int, default=2, help="copies collecting at once (env.num_envs; the recipes' 2)"
+    )
     parser.add_argument("--quick", action="store_true", help="2 rounds")
     args = parser.parse_args()
     if args.quick:
@@ -200,7 +228,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(machine_header())
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = build_ppo_trainer(args.env, Path(run_dir))
+        trainer = build_ppo_trainer(args.env, Path(run_dir), args.num_envs)
         factory = trainer.env_factory
         rollout_len = trainer.frames_per_batch // factory.num_envs
         settings = trainer._train_settings + trainer._test_settings
@@ -225,6 +253,7 @@ def main() -> None:
             ("evaluation", "vector (ours)"): evaluation_round(trainer, vector_eval),
             ("evaluation", "batched envs (before)"): evaluation_round(trainer, serial_eval),
             ("evaluation", "gymnasium (floor)"): partial(floor_eval.run, factory.episode_len, True),
+            ("update", "vector (ours)"): update_round(trainer),  # the same code before and after
         }
         times: dict[tuple[str, str], list[float]] = {key: [] for key in contenders}
         for _ in range(args.rounds):
@@ -234,9 +263,10 @@ def main() -> None:
         serial_eval.close()
         trainer.close()
 
-    steps = {"collection": trainer.frames_per_batch, "evaluation": eval_steps}
+    frames = trainer.frames_per_batch
+    steps = {"collection": frames, "evaluation": eval_steps, "update": frames}
     per_step = {key: statistics.median(t) / steps[key[0]] for key, t in times.items()}
-    print("\n| part | contender | env steps/s | µs/step |\n|---|---|---|---|")
+    print("\n| part | contender | env steps/s | µs/step |\n|---|---|---|---|")  # update: per frame
     for (part, name), seconds in per_step.items():
         print(f"| {part} | {name} | {1 / seconds:.0f} | {seconds * 1e6:.0f} |")
 

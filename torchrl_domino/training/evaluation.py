@@ -114,7 +114,7 @@ def rollout_first_episodes(
     if policy is None:
         policy = RandomPolicy(env.action_spec)
     batch = env.batch_size
-    ended = torch.zeros(batch, dtype=torch.bool)
+    ended = torch.zeros(batch, dtype=torch.bool, device=env.device)
     steps = []
     tensordict = env.reset()
     with tqdm(total=episode_len, desc=description, leave=False, disable=not progress) as bar:

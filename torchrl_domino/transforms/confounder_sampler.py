@@ -175,13 +175,8 @@ class ConfounderSampler(Transform):
     def gym_env(self) -> Any:
         """The unwrapped ``domino_envs`` gymnasium env whose physics this sampler sets (its
         ``confounders`` are the setting in effect; ``set_confounders`` changes it); of a vector env,
-        the first copy's (:attr:`gym_envs` has them all)."""
+        the first copy's."""
         return self._env()
-
-    @property
-    def gym_envs(self) -> list[Any]:
-        """Every simulator this sampler sets: one, or each copy of a vector env, in batch order."""
-        return [stream.gym_env for stream in self._attached_streams()]
 
     @property
     def confounder_space(self) -> ConfounderSpace:
@@ -236,14 +231,14 @@ class ConfounderSampler(Transform):
 
     def set_container(self, container: Transform | EnvBase) -> None:
         super().set_container(container)
-        self._streams = None
+        self._streams, self._current = None, None  # a new env may have another batch size
         # Check the env and the settings as soon as the env is known, before any work starts.
         if self.parent is not None:
             self._attached_streams()
 
     def reset_parent(self) -> None:
         super().reset_parent()
-        self._streams = None
+        self._streams, self._current = None, None
 
     # -- seeding ---------------------------------------------------------------------------------
     def _entropy(self, env_seed: int | None) -> list[int] | None:

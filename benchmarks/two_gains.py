@@ -41,6 +41,7 @@ from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.probing import per_head_r2
 
 HISTORY_LEN, SETTINGS, BATCH = 10, 256, 128
+CONTEXT_DIM = 10  # m, as recipes/encoder/set.yaml
 SPLIT = "split"  # not an estimator: the encoder built split by gain, the value Eq. 6 gives the split
 # estimator:negatives:K−1 (in_batch ignores K); cross weights 1 (cca: nats-like scale) and 3 (in [0, 1])
 DEFAULT_ROWS = (
@@ -127,10 +128,10 @@ class SplitByGain(nn.Module):
     """The decomposition built in: head i is an encoder of gain i's coordinates ``(s_i, a_i, Δs_i)``
     alone, so each head can carry only its gain. Its I(c_i; T) terms are what Eq. 6 gives the split."""
 
-    def __init__(self) -> None:
+    def __init__(self, context_dim: int = CONTEXT_DIM) -> None:
         super().__init__()
         self.heads = nn.ModuleList(
-            ContextEncoder(1, 1, history_len=HISTORY_LEN, num_contexts=1, context_dim=10).module
+            ContextEncoder(1, 1, history_len=HISTORY_LEN, num_contexts=1, context_dim=context_dim).module
             for _ in range(2)
         )
 
@@ -141,17 +142,18 @@ class SplitByGain(nn.Module):
         )
 
 
-def train_two_heads(row: Row, steps: int = 1500, seed: int = 0) -> Trained:
-    """A two-head encoder trained on the two-gain system with ``row``'s loss; its head × gain matrix.
-    ``row.estimator == "split"``: the :class:`SplitByGain` encoder, no cross term."""
+def train_two_heads(row: Row, steps: int = 1500, seed: int = 0, context_dim: int = CONTEXT_DIM) -> Trained:
+    """A two-head encoder (``context_dim`` per head, the recipes' m) trained on the two-gain system
+    with ``row``'s loss; its head × gain matrix. ``row.estimator == "split"``: the
+    :class:`SplitByGain` encoder, no cross term."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     pool = draw_gains(SETTINGS, generator)
-    encoder = ContextEncoder(2, 2, history_len=HISTORY_LEN, num_contexts=2, context_dim=10)
+    encoder = ContextEncoder(2, 2, history_len=HISTORY_LEN, num_contexts=2, context_dim=context_dim)
     split = row.estimator == SPLIT
     if split:
-        encoder.module = SplitByGain()
-    trajectory_encoder = TrajectoryEncoder(2, 2, HISTORY_LEN, 10)
+        encoder.module = SplitByGain(context_dim)
+    trajectory_encoder = TrajectoryEncoder(2, 2, HISTORY_LEN, context_dim)
     loss = DecomposedInfoNCELoss(
         encoder,
         trajectory_encoder,
@@ -200,6 +202,7 @@ def main() -> None:
     parser.add_argument("--rows", nargs="+", default=list(DEFAULT_ROWS), help="estimator:negatives:K-1[:w]")
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--context-dim", type=int, default=CONTEXT_DIM, help="m, each head's size")
     args = parser.parse_args()
     rows = [Row.parse(text) for text in args.rows]
     for row in rows:  # a bad name fails here, in one line, before any training
@@ -214,7 +217,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     gaps = []
     for row in rows:
-        trained = train_two_heads(row, args.steps, args.seed)
+        trained = train_two_heads(row, args.steps, args.seed, args.context_dim)
         m = trained.per_head.tolist()
         gaps.append(gap(trained.per_head))
         print(

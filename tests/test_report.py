@@ -14,7 +14,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def write_summary(path: Path, algo: str, recipe: str, env: str, seed: int, returns, extra=()) -> None:
+def write_summary(
+    path: Path, algo: str, recipe: str, env: str, seed: int, returns, extra=(), budget: str = "paper"
+) -> None:
     """A run summary as ``train.py`` writes it: ``returns`` is [(train, test)] per evaluation."""
     history = [
         {
@@ -29,7 +31,7 @@ def write_summary(path: Path, algo: str, recipe: str, env: str, seed: int, retur
         }
         for i, (train, test) in enumerate(returns)
     ]
-    overrides = [f"recipe={recipe}", f"env={env}", "budget=paper", f"seed={seed}", "logger=csv", *extra]
+    overrides = [f"recipe={recipe}", f"env={env}", f"budget={budget}", f"seed={seed}", "logger=csv", *extra]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"algo": algo, "overrides": overrides, "seconds": 60.0, "history": history}))
 
@@ -44,12 +46,29 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
     write_summary(tmp_path / "c" / "results.json", "ppo", "ppo_none", "pendulum_m_l", 0, [(-800, -900)])
     lines = report(find_runs([tmp_path])).splitlines()
     # over seeds 0 and 1, the last evaluation: train (-400, -600), test (-500, -700); the mean of the
-    # last 5 (here both) evaluations: train (-650, -750), test (-750, -850)
-    assert (
-        lines[2] == "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 141 | -600 ± 141 | -700 ± 71 | -800 ± 71 | 60 |"
+    # last 5 (here both) evaluations: train (-650, -750), test (-750, -850); at the paper's budget,
+    # beside the paper's Table 1 figure, which plain PPO has none of
+    assert lines[0].endswith("| s/run | paper's train / test (Tables 1-2) |")
+    assert lines[2] == (
+        "| pendulum_m_l | PPO+DOMINO | 2 | -500 ± 141 | -600 ± 141 | -700 ± 71 | -800 ± 71 | 60 "
+        "| -405 ± 139 / -436 ± 146 |"
     )
-    assert lines[3] == "| pendulum_m_l | plain PPO | 1 | -800 | -900 | -800 | -900 | 60 |"
+    assert lines[3] == "| pendulum_m_l | plain PPO | 1 | -800 | -900 | -800 | -900 | 60 | — |"
     assert len(lines) == 4
+
+
+def test_the_paper_column_is_only_beside_paper_budget_model_free_rows(tmp_path):
+    medium = tmp_path / "a" / "results.json"
+    write_summary(medium, "ppo", "ppo_domino", "pendulum_m_l", 0, [(-1, -2)], budget="medium")
+    write_summary(tmp_path / "b" / "results.json", "mb", "mb_domino", "pendulum_m_l", 0, [(-1, -2)])
+    runs = find_runs([tmp_path])
+    assert len(runs) == 2
+    for run in runs:
+        assert "Tables 1-2" not in report([run]), run.path
+    variant = tmp_path / "c" / "results.json"
+    write_summary(variant, "ppo", "ppo_mino", "pendulum_m_l", 0, [(-1, -2)], extra=["encoder=mlp"])
+    (variant,) = [run for run in find_runs([tmp_path]) if run.variant]
+    assert report([variant]).splitlines()[2].endswith("| — |")  # a variant is not the paper's row
 
 
 def test_runs_are_found_by_their_summary_not_their_path_and_variants_get_rows(tmp_path):

@@ -28,6 +28,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from torchrl_domino.paper_figures import model_free_figure
 from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary, find_runs, read_summary
 
 __all__ = ["find_runs", "main", "mean_std", "plot_curves", "read_summary", "report", "update_document"]
@@ -106,8 +107,16 @@ def _machines(runs: Iterable[RunSummary]) -> list[str]:
     return sorted({run.machine for run in runs})
 
 
-def format_table(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
+def _paper_figure(runs: Sequence[RunSummary]) -> str:
+    run = runs[0]
+    return "—" if run.variant else model_free_figure(run.env, run.method)
+
+
+def format_table(algo: str, rows: dict[tuple, list[RunSummary]], budget: str | None = None) -> str:
     """A markdown table: mean ± std over the seeds of each (env, method) of one algo and budget.
+
+    A model-free table at ``budget="paper"`` gets the paper's own train / test figure of each row
+    (Tables 1-2, :mod:`torchrl_domino.paper_figures`) as its last column.
 
     A table whose runs come from more than one machine (:attr:`RunSummary.machine`; a summary older than
     the machine record counts as ``unrecorded``) gets a ``machine`` column, and a row whose seeds ran
@@ -115,10 +124,13 @@ def format_table(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
     """
     metrics = METRICS[algo]
     mixed = len(_machines(run for runs in rows.values() for run in runs)) > 1
+    beside_paper = algo == "ppo" and budget == "paper"
     machine_header = " machine |" if mixed else ""
+    paper_header = " paper's train / test (Tables 1-2) |" if beside_paper else ""
     lines = [
-        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} | s/run |{machine_header}",
-        "|---|---|---|" + "---|" * (len(metrics) + 1 + mixed),
+        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} | s/run |{machine_header}"
+        + paper_header,
+        "|---|---|---|" + "---|" * (len(metrics) + 1 + mixed + beside_paper),
     ]
     averaged_across = False
     for (env, label), runs in rows.items():
@@ -130,7 +142,10 @@ def format_table(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
             if len(machines) > 1:
                 seconds, averaged_across = f"{seconds} †", True
             machine_cell = f" {'; '.join(machines)} |"
-        lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds} |{machine_cell}")
+        paper_cell = f" {_paper_figure(runs)} |" if beside_paper else ""
+        lines.append(
+            f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} | {seconds} |{machine_cell}{paper_cell}"
+        )
     if mixed:
         lines.append("")
         lines.append(
@@ -144,10 +159,10 @@ def report(runs: Sequence[RunSummary]) -> str:
     """The tables of ``runs``: one per (algo, budget), titled when there are several."""
     tables = grouped(runs)
     if len(tables) == 1:
-        (((algo, _), rows),) = tables.items()
-        return format_table(algo, rows)
+        (((algo, budget), rows),) = tables.items()
+        return format_table(algo, rows, budget)
     parts = [
-        f"**{algo}, budget `{budget}`**\n\n{format_table(algo, rows)}"
+        f"**{algo}, budget `{budget}`**\n\n{format_table(algo, rows, budget)}"
         for (algo, budget), rows in tables.items()
     ]
     return "\n\n".join(parts)

@@ -516,11 +516,11 @@ def report(results: list[dict]) -> list[str]:
     return lines
 
 
-def spread(values: list[float]) -> str:
+def spread(values: list[float], digits: str = ".2f") -> str:
     """``mean ± std`` over seeds (the sample std), the mean alone for one seed."""
     if len(values) == 1:
-        return f"{values[0]:.2f}"
-    return f"{mean(values):.2f} ± {statistics.stdev(values):.2f}"
+        return f"{values[0]:{digits}}"
+    return f"{mean(values):{digits}} ± {statistics.stdev(values):{digits}}"
 
 
 def spread_table(results: list[dict]) -> list[str]:
@@ -547,7 +547,7 @@ def spread_table(results: list[dict]) -> list[str]:
                 gaps = [r["probes"].get("disentanglement", {}).get(name) for r in runs]
                 cells.append("—" if None in gaps else spread(gaps))
             multi = [r.get("prediction", {}).get("rest", {}).get("multi_step_mse") for r in runs]
-            cells.append("—" if None in multi else f"{mean(multi):.4f}")
+            cells.append("—" if None in multi else spread(multi, ".4f"))
             cells.append(trajectory_terms(runs))
             lines.append("| " + " | ".join(cells) + " |")
     return lines

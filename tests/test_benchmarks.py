@@ -98,23 +98,23 @@ def test_the_plain_pearl_step_moves_the_weights_as_the_trainer_does(tmp_path):
 def test_identifiability_spread_table_gives_mean_and_std_over_seeds_and_each_heads_term():
     from identifiability import spread_table
 
-    def run(seed, mass, gap, heads):
+    def run(seed, mass, gap, heads, multi_step_mse):
         probes = {
             "ridge": {"mass": {"held_out": mass, "test": mass}, "length": {"held_out": 0.9, "test": 0.8}},
             "mlp": {},
             "disentanglement": {"mass": gap, "length": 0.0},
         }
         last = {f"infonce_trajectory_head{i}": v for i, v in enumerate(heads)}
-        prediction = {"rest": {"multi_step_mse": 0.1}}
+        prediction = {"rest": {"multi_step_mse": multi_step_mse}}
         return {"env": "pendulum_m_l", "method": "domino", "encoder": "set", "steps": 12000, "seed": seed,
                 "probes": probes, "prediction": prediction, "last_losses": last}  # fmt: skip
 
-    lines = spread_table([run(0, 0.6, 0.5, (2.0, 1.0)), run(1, 0.8, 0.7, (2.2, 0.0))])
+    lines = spread_table([run(0, 0.6, 0.5, (2.0, 1.0), 0.1), run(1, 0.8, 0.7, (2.2, 0.0), 0.3)])
     row = lines[-1]
     assert row.startswith(
         "| domino, set | 12000 | 0,1 | 0.70 ± 0.14 / 0.70 ± 0.14 | 0.90 ± 0.00 / 0.80 ± 0.00"
     )
-    assert row.endswith("| 0.60 ± 0.14 | 0.00 ± 0.00 | 0.1000 | 2.10 ± 0.14, 0.50 ± 0.71 |")
+    assert row.endswith("| 0.60 ± 0.14 | 0.00 ± 0.00 | 0.2000 ± 0.1414 | 2.10 ± 0.14, 0.50 ± 0.71 |")
 
 
 def test_the_gymnasium_floor_runs_the_trainers_own_policy(tmp_path):

@@ -17,6 +17,7 @@ built split by gain, no cross term, so its I(c_i; T) are what Eq. 6 pays the spl
 
     python benchmarks/two_gains.py                 # the grid below, ~6 min on 2 cores
     python benchmarks/two_gains.py --rows cca:sampled:1 none:sampled:1 --steps 1500
+    python benchmarks/two_gains.py --context-dim 2 --rows none:sampled:15 cca:sampled:15   # smaller heads
 
 The last line, ``best_gap=``, is the best row's smallest per-gain gap between the head that reads a
 gain best and the other head (1: perfectly decomposed).

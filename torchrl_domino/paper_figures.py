@@ -48,6 +48,6 @@ MODEL_FREE_TABLE = {
 
 def model_free_figure(env: str, method: str) -> str:
     """``"train / test"`` of the paper's Table 1 or 2 for ``method`` on ``env``; ``"—"`` where the paper
-    has no such row (plain PPO, the oracle, a variant)."""
+    has no such row (plain PPO, the oracle). The report also prints ``"—"`` beside a variant's row."""
     figures = MODEL_FREE_TABLE.get((env, method))
     return "—" if figures is None else " / ".join(figures)

@@ -5,7 +5,8 @@ multirun (``multirun/<overrides>/results.json``), or the committed copies under 
 (``results/<sweep>/<env>/<method>/seed<k>.json``). A summary says which recipe, env, budget and seed it
 ran (its ``choices`` and ``overrides``), so where a file lies does not matter. Runs that differ only in
 their seed make one row; any other override (``encoder=mlp``, ``loss.cross_estimator=paper``) makes a
-row of its own, named in brackets.
+row of its own, named in brackets. A model-free table at ``budget=paper`` ends with the paper's own
+train / test figure for each row (Tables 1-2, :mod:`torchrl_domino.paper_figures`).
 
     python -m torchrl_domino.report multirun                       # a sweep's tables, and its curves
     python -m torchrl_domino.report results/mb_medium --no-figures

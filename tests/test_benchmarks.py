@@ -149,3 +149,27 @@ def test_the_gymnasium_floor_runs_the_trainers_own_policy(tmp_path):
         assert torch.allclose(log_prob, reference, atol=1e-3)
     finally:
         trainer.close()
+
+
+def test_the_ppo_diagnostics_score_a_runs_critic_and_its_use_of_the_context(tmp_path, run_train, smoke):
+    """critic_fit and context_use on a smoke PPO+oracle run: the critic's explained variance on fresh
+    batches, and the return under each way of giving the context."""
+    import torch
+    from context_use import WAYS, context_use
+    from critic_fit import critic_fit
+
+    from torchrl_domino.analysis.loading import load_run
+
+    run_dir = tmp_path / "run"
+    run_train("recipe=ppo_oracle", *smoke, f"hydra.run.dir={run_dir}")
+    fit = critic_fit(run_dir, batches=2, seed=0)
+    assert fit["scaled"] and fit["explained_variance"] <= 1.0 and fit["target_std"] > 0
+    # scored in the unit the critic learnt: the run's own scaler, loaded with its policy
+    saved = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["return_scaler"]
+    assert float(saved["return_stats.std"][0]) != 1.0
+    assert load_run(run_dir).trainer.return_scaler.scale == float(saved["return_stats.std"][0])
+    scores = context_use(run_dir, episodes=2, seed=0)
+    assert list(scores) == list(WAYS)
+    for splits in scores.values():
+        assert set(splits) == {"train", "test"}
+        assert all(mean <= 0 and error >= 0 for mean, error in splits.values())  # Pendulum's rewards are ≤ 0

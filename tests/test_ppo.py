@@ -173,11 +173,12 @@ def test_a_killed_ppo_run_resumes_to_the_state_of_an_uninterrupted_one(
         torch.load(checkpoint_path(d), weights_only=False) for d in (run_dir, reference_dir)
     )
     assert final["loss_module"] and final["optimizer"]["state"]  # something to compare
-    # the state, bit for bit: the actor-critic's weights (and the KL coefficient, a buffer of the loss
-    # module), Adam's moments and steps, the torch RNGs (global, the minibatch sampler's) left for a next
-    # update, numpy's and python's global ones, and every evaluation's numbers but the wall-clock times,
-    # the last one's (the table's) included.
-    for key in ("encoder", "loss_module", "optimizer"):
+    # the state, bit for bit: the actor-critic's weights (and the KL coefficient and the input
+    # normalisers' statistics, buffers of the loss module), the reward scaler's statistics, Adam's
+    # moments and steps, the torch RNGs (global, the minibatch sampler's) left for a next update, numpy's
+    # and python's global ones, and every evaluation's numbers but the wall-clock times, the last one's
+    # (the table's) included.
+    for key in ("encoder", "loss_module", "optimizer", "return_scaler"):
         assert_same_state(final[key], uninterrupted[key], key)
     assert_same_state(final["rng"], uninterrupted["rng"], "rng")
     assert_same_state(untimed_history(resumed), untimed_history(reference), "history")

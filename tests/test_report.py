@@ -200,3 +200,23 @@ def test_a_method_without_adaptive_planning_is_named_so_and_listed_after_the_met
         "T-MCL w/o adaptive planning",
         "RIA",
     ]
+
+
+def test_each_method_gets_its_share_of_the_oracles_margin_over_no_context(tmp_path):
+    for recipe, returns in (
+        ("mb_oracle", (-200, -300)),
+        ("mb_none", (-600, -300)),
+        ("mb_domino", (-300, -400)),
+    ):
+        write_summary(tmp_path / recipe / "results.json", "mb", recipe, "pendulum_m_l", 0, [returns])
+    lines = report(find_runs([tmp_path])).splitlines()
+    share = lines.index(
+        "| env | method | seeds | test return | test 1-step MSE | test 5-step MSE | train return |"
+    )
+    # test return: the oracle ties no context (-300 each): no margin to share. The errors tie too (all
+    # 0.5 and 2.0). Train return: (-300 - -600) / (-200 - -600) = 0.75. The references get no row.
+    assert lines[share + 2 :] == ["| pendulum_m_l | DOMINO | 1 | — | — | — | 0.75 |"]
+    write_summary(tmp_path / "x" / "results.json", "mb", "mb_domino", "cartpole_swingup_f_l", 0, [(1, 2)])
+    assert "Share of the oracle's margin" not in report(
+        [r for r in find_runs([tmp_path]) if r.env != "pendulum_m_l"]
+    )

@@ -49,6 +49,7 @@ class Metric:
     name: str
     header: str
     last: int = 1
+    lower_is_better: bool = False
 
     def value(self, history: Sequence[dict]) -> float:
         return statistics.mean(
@@ -59,8 +60,8 @@ class Metric:
 METRICS = {
     "mb": (
         Metric("test", "return", "test return"),
-        Metric("test", "one_step_mse", "test 1-step MSE"),
-        Metric("test", "multi_step_mse", "test 5-step MSE"),
+        Metric("test", "one_step_mse", "test 1-step MSE", lower_is_better=True),
+        Metric("test", "multi_step_mse", "test 5-step MSE", lower_is_better=True),
         Metric("train", "return", "train return"),
     ),
     "ppo": (
@@ -153,7 +154,51 @@ def format_table(algo: str, rows: dict[tuple, list[RunSummary]], budget: str | N
             "Runs from more than one machine: compare s/run only within one machine"
             + ("; † averages runs from different machines." if averaged_across else ".")
         )
-    return "\n".join(lines)
+    shares = format_margin_shares(algo, rows)
+    return "\n".join(lines) + (f"\n\n{shares}" if shares else "")
+
+
+def _reference_rows(rows: dict[tuple, list[RunSummary]], env: str) -> dict[str, list[RunSummary]]:
+    """The oracle's and no context's rows of ``env`` (without variants), by method."""
+    return {
+        runs[0].method: runs
+        for (row_env, _), runs in rows.items()
+        if row_env == env and not runs[0].variant and runs[0].method in ("oracle", "none")
+    }
+
+
+def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
+    """What share of the oracle's margin over no context each other row recovers, per column:
+    ``(method − none) / (oracle − none)`` of the means over seeds (1: the oracle's, 0: no context's, below
+    0: worse than no context), ``—`` where the oracle is not ahead of no context. Empty when no env has
+    both an oracle and a no-context row."""
+    metrics = METRICS[algo]
+
+    def means(runs: Sequence[RunSummary]) -> list[float]:
+        return [statistics.mean(metric.value(run.history) for run in runs) for metric in metrics]
+
+    lines = []
+    for (env, label), runs in rows.items():
+        references = _reference_rows(rows, env)
+        if (runs[0].method in ("oracle", "none") and not runs[0].variant) or len(references) < 2:
+            continue
+        oracle, none, method = means(references["oracle"]), means(references["none"]), means(runs)
+        cells = []
+        for metric, o, n, m in zip(metrics, oracle, none, method, strict=True):
+            ahead = o < n if metric.lower_is_better else o > n
+            cells.append(f"{(m - n) / (o - n):.2f}" if ahead else "—")
+        lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} |")
+    if not lines:
+        return ""
+    header = [
+        "Share of the oracle's margin over no context recovered, per column: (method − none) / "
+        "(oracle − none) of the means over seeds; 1 is the oracle's, 0 no context's, — where the oracle "
+        "is not ahead of no context.",
+        "",
+        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} |",
+        "|---|---|---|" + "---|" * len(metrics),
+    ]
+    return "\n".join(header + lines)
 
 
 def report(runs: Sequence[RunSummary]) -> str:

@@ -40,6 +40,10 @@ _NO_LOGGER = {
 }
 
 
+# PPO options added after runs had been saved; a saved config without them ran with them off.
+_PPO_OPTIONS_ADDED_OFF = ("normalize_inputs", "scale_rewards")
+
+
 class AnalysisError(ValueError):
     """Bad input to the analysis: not a run directory, a bad option. The message names the value."""
 
@@ -187,6 +191,9 @@ def load_run(run_dir: str | Path) -> LoadedRun:
         )
     cfg = OmegaConf.load(path / CONFIG_FILE)
     build_cfg = cfg.copy()
+    if kind == "ppo":
+        for key in _PPO_OPTIONS_ADDED_OFF:  # a run saved before they existed ran without them
+            build_cfg.algo.setdefault(key, False)
     build_cfg.logger = _NO_LOGGER
     build_cfg.progress = False
     try:

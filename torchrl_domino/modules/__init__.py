@@ -2,7 +2,12 @@
 relational head."""
 
 from torchrl_domino.modules.context_encoder import ContextEncoder, ContextEncoderNet
-from torchrl_domino.modules.context_policy import ContextConditionedMLP, make_actor, make_critic
+from torchrl_domino.modules.context_policy import (
+    ContextConditionedMLP,
+    make_actor,
+    make_critic,
+    update_input_norms,
+)
 from torchrl_domino.modules.dynamics import CONTEXT_MODES, ContextualDynamics, ContextualDynamicsNet
 from torchrl_domino.modules.encoder_contract import (
     context_shape,
@@ -13,6 +18,7 @@ from torchrl_domino.modules.encoder_contract import (
 from torchrl_domino.modules.normalizer import Normalizer
 from torchrl_domino.modules.oracle_encoder import OracleContextEncoder
 from torchrl_domino.modules.relational_head import RelationalHead
+from torchrl_domino.modules.running_normalizer import RunningNormalizer
 from torchrl_domino.modules.trajectory_encoder import TrajectoryEncoder, TrajectoryEncoderNet
 from torchrl_domino.transitions import transition_dim
 
@@ -26,6 +32,7 @@ __all__ = [
     "Normalizer",
     "OracleContextEncoder",
     "RelationalHead",
+    "RunningNormalizer",
     "TrajectoryEncoder",
     "TrajectoryEncoderNet",
     "context_shape",
@@ -35,4 +42,5 @@ __all__ = [
     "make_critic",
     "reads_history",
     "transition_dim",
+    "update_input_norms",
 ]

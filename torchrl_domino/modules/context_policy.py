@@ -6,18 +6,23 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from torchrl_domino import keys
+from torchrl_domino.modules.running_normalizer import RunningNormalizer
 
 
 class ContextConditionedMLP(nn.Module):
     """An MLP on ``[s, flatten(c)]``: ``observation [*, o]`` and ``context [*, N, m]`` → ``[*, out]``.
 
-    ``context_size == 0`` (plain PPO) takes the observation alone.
+    ``context_size == 0`` (plain PPO) takes the observation alone. With ``normalize_inputs`` the input
+    ``[s, flatten(c)]`` is standardised by a :class:`RunningNormalizer` first, whose statistics move only
+    when :meth:`update_input_norm` is called (the PPO trainer calls it after each iteration's update), so
+    a learned context of any scale and the oracle's ``[−1, 1]`` enter the MLP alike.
     """
 
     def __init__(
@@ -27,9 +32,11 @@ class ContextConditionedMLP(nn.Module):
         out_features: int,
         hidden_sizes: Sequence[int] = (64, 64),
         activation: type[nn.Module] = nn.Tanh,
+        normalize_inputs: bool = False,
     ) -> None:
         super().__init__()
         self.context_size = context_size
+        self.input_norm = RunningNormalizer(obs_dim + context_size) if normalize_inputs else None
         self.mlp = MLP(
             in_features=obs_dim + context_size,
             out_features=out_features,
@@ -37,10 +44,20 @@ class ContextConditionedMLP(nn.Module):
             activation_class=activation,
         )
 
-    def forward(self, observation: Tensor, context: Tensor | None = None) -> Tensor:
+    def _inputs(self, observation: Tensor, context: Tensor | None) -> Tensor:
         if self.context_size:
-            observation = torch.cat([observation, context.flatten(-2)], dim=-1)
-        return self.mlp(observation)
+            return torch.cat([observation, context.flatten(-2)], dim=-1)
+        return observation
+
+    def forward(self, observation: Tensor, context: Tensor | None = None) -> Tensor:
+        inputs = self._inputs(observation, context)
+        return self.mlp(inputs if self.input_norm is None else self.input_norm(inputs))
+
+    def update_input_norm(self, observation: Tensor, context: Tensor | None = None) -> None:
+        """Merges a batch of inputs (``observation [*, o]``, ``context [*, N, m]``) into the input
+        normaliser's statistics; nothing without ``normalize_inputs``."""
+        if self.input_norm is not None:
+            self.input_norm.update(self._inputs(observation, context))
 
 
 class _GaussianParams(nn.Module):
@@ -65,11 +82,16 @@ def make_actor(
     action_spec: TensorSpec,
     hidden_sizes: Sequence[int] = (64, 64),
     activation: type[nn.Module] = nn.Tanh,
+    normalize_inputs: bool = False,
 ) -> ProbabilisticActor:
     """π(a | s, c): a TanhNormal within ``action_spec``'s bounds; writes ``loc``, ``scale``, ``action``
-    and ``action_log_prob`` (``activation``: PPO's tanh; PEARL's SAC uses ReLU)."""
+    and ``action_log_prob`` (``activation``: PPO's tanh; PEARL's SAC uses ReLU; ``normalize_inputs``:
+    see :class:`ContextConditionedMLP`)."""
     act_dim = action_spec.shape[-1]
-    net = _GaussianParams(ContextConditionedMLP(obs_dim, context_size, 2 * act_dim, hidden_sizes, activation))
+    mlp = ContextConditionedMLP(
+        obs_dim, context_size, 2 * act_dim, hidden_sizes, activation, normalize_inputs
+    )
+    net = _GaussianParams(mlp)
     module = TensorDictModule(net, in_keys=_in_keys(context_size), out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
@@ -81,8 +103,18 @@ def make_actor(
     )
 
 
-def make_critic(obs_dim: int, context_size: int, hidden_sizes: Sequence[int] = (64, 64)) -> ValueOperator:
-    """V(s, c): writes ``state_value``."""
-    return ValueOperator(
-        ContextConditionedMLP(obs_dim, context_size, 1, hidden_sizes), in_keys=_in_keys(context_size)
-    )
+def make_critic(
+    obs_dim: int, context_size: int, hidden_sizes: Sequence[int] = (64, 64), normalize_inputs: bool = False
+) -> ValueOperator:
+    """V(s, c): writes ``state_value`` (``normalize_inputs``: see :class:`ContextConditionedMLP`)."""
+    mlp = ContextConditionedMLP(obs_dim, context_size, 1, hidden_sizes, normalize_inputs=normalize_inputs)
+    return ValueOperator(mlp, in_keys=_in_keys(context_size))
+
+
+def update_input_norms(module: nn.Module, batch: TensorDictBase) -> None:
+    """Merges ``batch``'s observations (and contexts) into the input normaliser of every
+    :class:`ContextConditionedMLP` inside ``module`` (an actor, a critic, a loss holding both)."""
+    for mlp in module.modules():
+        if isinstance(mlp, ContextConditionedMLP):
+            context = batch.get(keys.CONTEXT) if mlp.context_size else None
+            mlp.update_input_norm(batch.get(keys.OBSERVATION), context)

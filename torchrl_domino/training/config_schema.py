@@ -208,6 +208,8 @@ class PPOConfig(Instantiable):
     loss: str
     hidden_sizes: list[int]
     max_grad_norm: float | None
+    normalize_inputs: bool
+    scale_rewards: bool
     eval_every: int
     eval_train_settings: int | None
     eval_test_settings: int | None

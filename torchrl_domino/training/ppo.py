@@ -31,19 +31,28 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.modules import ContextEncoder, context_shape, make_actor, make_critic, transition_dim
+from torchrl_domino.modules import (
+    ContextEncoder,
+    context_shape,
+    make_actor,
+    make_critic,
+    transition_dim,
+    update_input_norms,
+)
 from torchrl_domino.objectives import IterationKLPENPPOLoss
-from torchrl_domino.training.checkpoint import restore_rng_states, rng_states
+from torchrl_domino.training.checkpoint import CheckpointError, restore_rng_states, rng_states
 from torchrl_domino.training.encoder_sources import frozen_encoder_from_config
 from torchrl_domino.training.envs import DominoEnvFactory
 from torchrl_domino.training.evaluation import SettingResult
 from torchrl_domino.training.ppo_update import (
     checked_step,
     collection_scalars,
+    explained_variance,
     mark_last_step_truncated,
     minibatch_buffer,
     minibatch_passes,
 )
+from torchrl_domino.training.return_scaling import ReturnScaler
 from torchrl_domino.training.run_logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import ContextTransform
@@ -106,6 +115,12 @@ class PPOTrainer(Trainer):
         loss: ``"klpen"`` (KL penalty, Algorithm 2) or ``"clip"``.
         hidden_sizes: of the actor and the critic MLPs.
         max_grad_norm: gradient clipping (``None``: off).
+        normalize_inputs: standardise the actor's and the critic's input ``[s, c]`` by running
+            statistics, updated after each iteration's update (:class:`~torchrl_domino.modules.
+            RunningNormalizer`).
+        scale_rewards: divide the rewards the update learns from by the running std of the discounted
+            return (:class:`~torchrl_domino.training.return_scaling.ReturnScaler`); evaluations and the
+            logged returns stay raw.
         eval_every: frames between evaluations (paper: 10,000).
         eval_train_settings, eval_test_settings: settings evaluated (``None``: all).
         progress: show tqdm bars.
@@ -134,6 +149,8 @@ class PPOTrainer(Trainer):
         loss: str = "klpen",
         hidden_sizes: tuple[int, ...] = (64, 64),
         max_grad_norm: float | None = 0.5,
+        normalize_inputs: bool = True,
+        scale_rewards: bool = True,
         eval_every: int = 10_000,
         eval_train_settings: int | None = 8,
         eval_test_settings: int | None = None,
@@ -171,8 +188,12 @@ class PPOTrainer(Trainer):
             num_contexts, context_dim = context_shape(encoder, env_factory.history_len, dims)
             context_size = num_contexts * context_dim
         action_spec = self._env_built().action_spec_unbatched
-        self.actor = make_actor(self.info.obs_dim, context_size, action_spec, hidden_sizes)
-        self.critic = make_critic(self.info.obs_dim, context_size, hidden_sizes)
+        obs_dim = self.info.obs_dim
+        self.actor = make_actor(
+            obs_dim, context_size, action_spec, hidden_sizes, normalize_inputs=normalize_inputs
+        )
+        self.critic = make_critic(obs_dim, context_size, hidden_sizes, normalize_inputs=normalize_inputs)
+        self.return_scaler = ReturnScaler(gamma) if scale_rewards else None
         loss_class = IterationKLPENPPOLoss if loss == "klpen" else ClipPPOLoss
         self.loss_module = loss_class(self.actor, self.critic, entropy_coeff=entropy_coeff)
         self.advantage = GAE(gamma=gamma, lmbda=lmbda, value_network=self.critic, average_gae=True)
@@ -211,10 +232,13 @@ class PPOTrainer(Trainer):
         return self._with_context(env)
 
     def load_policy(self, state: dict[str, Any]) -> None:
-        """Loads a checkpoint's encoder and actor-critic (not the optimizer, counters or RNG states)."""
+        """Loads a checkpoint's encoder, actor-critic and reward scaler, whose std is the unit of the
+        critic's values (not the optimizer, counters or RNG states)."""
         if self.encoder is not None and state["encoder"] is not None:
             self.encoder.load_state_dict(state["encoder"])
         self.loss_module.load_state_dict(state["loss_module"])
+        if self.return_scaler is not None and state.get("return_scaler") is not None:
+            self.return_scaler.load_state_dict(state["return_scaler"])
 
     def _env_built(self) -> EnvBase:
         return self.cached_env(
@@ -236,6 +260,7 @@ class PPOTrainer(Trainer):
             "encoder": self.encoder.state_dict() if self.encoder is not None else None,
             "loss_module": self.loss_module.state_dict(),
             "optimizer": self.optimizer.state_dict(),
+            "return_scaler": self.return_scaler.state_dict() if self.return_scaler is not None else None,
             "counters": self.counters.__dict__,
             "rng": rng_states(self.minibatch_generator),
         }
@@ -243,6 +268,12 @@ class PPOTrainer(Trainer):
     def resume(self) -> None:
         """Continues from ``run_dir``'s last checkpoint."""
         state = self.load_own_checkpoint()
+        if "return_scaler" not in state:
+            raise CheckpointError(
+                f"the checkpoint in {self.run_dir} was made before algo.normalize_inputs and "
+                "algo.scale_rewards existed, which this code turns on; rerun it from "
+                "the start, or resume it with the commit that made it"
+            )
         self.load_policy(state)
         self.optimizer.load_state_dict(state["optimizer"])
         self.counters = PPOCounters(**state["counters"])
@@ -273,18 +304,25 @@ class PPOTrainer(Trainer):
         )
         return min(max(to_evaluation, 1), (self.total_frames - self.counters.frames) // self.frames_per_batch)
 
+    def collector(self, env: EnvBase, batches: int) -> Collector:
+        """A ``Collector`` of ``batches`` batches of ``rollout_len`` steps per env from ``env`` with the
+        stochastic actor; it resets every env first."""
+        return Collector(
+            env,
+            self.actor,
+            frames_per_batch=self.frames_per_batch,
+            total_frames=batches * self.frames_per_batch,
+            auto_register_policy_transforms=False,
+        )
+
     def _run_to_resume_point(self, env: EnvBase, bar: tqdm) -> None:
         start = time.perf_counter()
         updates = self._updates_to_resume_point()
         env.set_seed(self.seed * 100_003 + self.counters.frames)
+        if self.return_scaler is not None:
+            self.return_scaler.reset()  # the new Collector's reset starts every episode anew
         # a new Collector resets every env and numbers trajectories from 0, as the resumed run's does
-        collector = Collector(
-            env,
-            self.actor,
-            frames_per_batch=self.frames_per_batch,
-            total_frames=updates * self.frames_per_batch,
-            auto_register_policy_transforms=False,
-        )
+        collector = self.collector(env, updates)
         clock = time.perf_counter()
         for update, batch in enumerate(collector):
             collected = time.perf_counter()
@@ -303,9 +341,16 @@ class PPOTrainer(Trainer):
         self._evaluate_and_save(start, scalars)
 
     def _update(self, batch: TensorDictBase) -> dict[str, float]:
-        """GAE, then ``epochs`` × ``minibatches`` Adam steps on the PPO loss; the mean losses."""
+        """Reward scaling and GAE, then ``epochs`` × ``minibatches`` Adam steps on the PPO loss, then the
+        input normalisers' update; the mean losses, the critic's explained variance and the reward scale."""
+        if self.return_scaler is not None:
+            reward = self.return_scaler(batch["next", "reward"], batch["next", "done"])
+            batch.set(("next", "reward"), reward)
         with torch.no_grad():
             self.advantage(batch)
+        diagnostics = {"train/explained_variance": explained_variance(batch)}
+        if self.return_scaler is not None:
+            diagnostics["train/reward_scale"] = self.return_scaler.scale
         flat = batch.reshape(-1)
         sums: dict[str, float] = {}
         steps = 0
@@ -318,13 +363,16 @@ class PPOTrainer(Trainer):
             for key, value in out.items():
                 if key.startswith("loss_") or key in ("kl", "entropy"):
                     sums[key] = sums.get(key, 0.0) + float(value.detach().mean())
-        scalars = {f"train/{key}": total / steps for key, total in sums.items()}
+        scalars = {f"train/{key}": total / steps for key, total in sums.items()} | diagnostics
         if isinstance(self.loss_module, IterationKLPENPPOLoss):
             # Algorithm 2: λ follows KL[π_old | π_θ] of the whole iteration, measured after its updates
             with torch.no_grad():
                 kl = float(self.loss_module(flat)["kl"].mean())
             scalars["train/kl_iteration"] = kl
             scalars["train/kl_coeff"] = self.loss_module.adapt_beta(kl)
+        # after the update, so that each iteration collects and learns under the same statistics
+        for network in (self.actor, self.critic):  # the loss module holds these same tensors
+            update_input_norms(network, flat)
         return scalars
 
     def _evaluate_and_save(self, start: float, scalars: dict[str, float]) -> None:

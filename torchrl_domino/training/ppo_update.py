@@ -49,6 +49,15 @@ def collection_scalars(batch: TensorDictBase) -> dict[str, float]:
     return scalars
 
 
+def explained_variance(batch: TensorDictBase) -> float:
+    """1 − Var[target − V] / Var[target] over ``batch``'s ``value_target`` and ``state_value`` (after GAE):
+    1 when the critic predicts the returns, 0 when it does no better than their mean (NaN: constant
+    targets)."""
+    target = batch["value_target"].flatten()
+    residual = target - batch["state_value"].flatten()
+    return float(1.0 - residual.var() / target.var())
+
+
 def mark_last_step_truncated(batch: TensorDictBase) -> None:
     """Marks the last step ``[..., T-1]`` of every env in ``batch`` ``[W, T]`` truncated (done, not
     terminated): GAE bootstraps from V(s') there and the episode ends with the batch."""

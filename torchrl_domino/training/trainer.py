@@ -95,10 +95,12 @@ class Trainer:
         policy: Callable[[TensorDictBase], TensorDictBase],
         train_settings: Sequence[Any],
         test_settings: Sequence[Any],
+        seed: int | None = None,
     ) -> list[SettingResult]:
         """One episode of the deterministic ``policy`` in each env of ``env`` (one per setting, train
-        first), seeded the same at every evaluation; no model, so no prediction errors."""
-        env.set_seed(self.seed + 1_000_003)
+        first), seeded the same at every evaluation (``seed``: another episode's start, for analyses);
+        no model, so no prediction errors."""
+        env.set_seed(self.seed + 1_000_003 if seed is None else seed)
         split_of = ["train"] * len(train_settings) + ["test"] * len(test_settings)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return evaluate_settings(

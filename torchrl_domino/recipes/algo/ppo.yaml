@@ -23,6 +23,12 @@ algo:
   loss: klpen                # klpen: the KL penalty of Algorithm 2; clip: ClipPPOLoss
   hidden_sizes: [64, 64]     # actor and critic MLPs (tanh)
   max_grad_norm: 0.5
+  # Not in App. D.2, but in the PPO implementations its settings come from (baselines' VecNormalize):
+  # the policy's and critic's input [s, c] standardised by running statistics, and the rewards the update
+  # learns from divided by the running std of the discounted return. docs/results.md ("Why PPO could not
+  # use the oracle") measures runs with and without them.
+  normalize_inputs: true
+  scale_rewards: true
   eval_every: 10000          # frames between evaluations (App. D.2)
   eval_train_settings: 8
   eval_test_settings: null

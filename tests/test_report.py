@@ -220,3 +220,32 @@ def test_each_method_gets_its_share_of_the_oracles_margin_over_no_context(tmp_pa
     assert "Share of the oracle's margin" not in report(
         [r for r in find_runs([tmp_path]) if r.env != "pendulum_m_l"]
     )
+
+
+def test_pearl_at_another_budget_joins_ppos_table_with_its_budget_named(tmp_path, monkeypatch):
+    for recipe, returns in (("ppo_oracle", (-200, -300)), ("ppo_none", (-600, -700))):
+        write_summary(tmp_path / "paper" / recipe / "seed0.json", "ppo", recipe, "pendulum_m_l", 0, [returns])
+    write_summary(
+        tmp_path / "medium" / "pearl" / "seed0.json",
+        "pearl",
+        "pearl",
+        "pendulum_m_l",
+        0,
+        [(-900, -950)],
+        budget="medium",
+    )
+    text = report(find_runs([tmp_path / "paper", tmp_path / "medium"]))
+    assert "**" not in text  # one table, not one per budget
+    # beside the paper's PEARL figure (Table 1), and left out of the shares: another budget's margin
+    assert (
+        "| pendulum_m_l | PEARL [budget=medium] | 1 | -900 | -950 | -900 | -950 | 60 "
+        "| -1265 ± 173 / -1293 ± 134 |" in text
+    )
+    assert "| pendulum_m_l | PEARL [budget=medium] | 1 | —" not in text
+    # alone, PEARL keeps its own budget's table; a document block may name both directories
+    assert "| pendulum_m_l | PEARL | 1 |" in report(find_runs([tmp_path / "medium"]))
+    monkeypatch.chdir(tmp_path)
+    document = tmp_path / "results.md"
+    document.write_text("<!-- report: paper medium -->\n<!-- /report -->\n")
+    main(["--update", str(document)])
+    assert "PEARL [budget=medium]" in document.read_text()

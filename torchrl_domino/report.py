@@ -13,9 +13,10 @@ train / test figure for each row (Tables 1-2, :mod:`torchrl_domino.paper_figures
     python -m torchrl_domino.report --update docs/results.md       # regenerate the tables in the docs
     python -m torchrl_domino.report --check docs/results.md        # exit 1 if a table there is stale
 
-In a markdown file, a table the report owns sits between ``<!-- report: <dir> -->`` and
-``<!-- /report -->``; ``--update`` rewrites each such block from ``<dir>`` (relative to the current
-directory), ``--check`` only compares.
+In a markdown file, a table the report owns sits between ``<!-- report: <dir> [<dir> ...] -->`` and
+``<!-- /report -->``; ``--update`` rewrites each such block from its directories (relative to the
+current directory), ``--check`` only compares. PEARL's runs join PPO's table, at another budget if PPO ran
+at one only, with their budget in the row's name.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary
 
 __all__ = ["find_runs", "main", "mean_std", "plot_curves", "read_summary", "report", "update_document"]
 
-REPORT_BLOCK = re.compile(r"(<!-- report: (?P<dir>\S+) -->\n)(?P<body>.*?)(<!-- /report -->)", re.DOTALL)
+REPORT_BLOCK = re.compile(
+    r"(<!-- report: (?P<dir>\S+(?: \S+)*) -->\n)(?P<body>.*?)(<!-- /report -->)", re.DOTALL
+)
 
 
 @dataclass(frozen=True)
@@ -96,12 +99,25 @@ TABLE_OF = {"pearl": "ppo"}
 
 
 def grouped(runs: Iterable[RunSummary]) -> dict[tuple[str, str], dict[tuple, list[RunSummary]]]:
-    """``{(algo, budget): {(env, label): [runs over seeds]}}``, in the tables' order."""
+    """``{(algo, budget): {(env, label): [runs over seeds]}}``, in the tables' order.
+
+    A guest algo's runs (``TABLE_OF``: PEARL) at a budget where their host (PPO) has no runs join the
+    host's table when the host ran at one budget only, labelled with their own budget
+    (``PEARL [budget=medium]`` beside PPO at ``paper``): Table 1 with every row, each budget said.
+    """
+    runs = sorted(runs, key=_order)  # the joined rows keep the env and method order
+    host_budgets: dict[str, set[str]] = defaultdict(set)
+    for run in runs:
+        if run.algo not in TABLE_OF:
+            host_budgets[run.algo].add(run.budget)
     tables: dict = defaultdict(dict)
-    for run in sorted(runs, key=_order):
-        tables[(TABLE_OF.get(run.algo, run.algo), run.budget)].setdefault((run.env, run.label), []).append(
-            run
-        )
+    for run in runs:
+        algo, budget, label = TABLE_OF.get(run.algo, run.algo), run.budget, run.label
+        budgets = host_budgets.get(algo, set())
+        if algo != run.algo and budget not in budgets and len(budgets) == 1:
+            (budget,) = budgets
+            label = f"{label} [budget={run.budget}]"
+        tables[(algo, budget)].setdefault((run.env, label), []).append(run)
     return dict(sorted(tables.items()))
 
 
@@ -182,6 +198,8 @@ def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
         references = _reference_rows(rows, env)
         if (runs[0].method in ("oracle", "none") and not runs[0].variant) or len(references) < 2:
             continue
+        if runs[0].budget != references["oracle"][0].budget:  # a joined row of another budget
+            continue
         oracle, none, method = means(references["oracle"]), means(references["none"]), means(runs)
         cells = []
         for metric, o, n, m in zip(metrics, oracle, none, method, strict=True):
@@ -219,10 +237,11 @@ def update_document(text: str, render) -> str:
     return REPORT_BLOCK.sub(lambda m: f"{m.group(1)}{render(m.group('dir'))}\n{m.group(4)}", text)
 
 
-def _render(directory: str) -> str:
-    runs = find_runs([Path(directory)])
+def _render(directories: str) -> str:
+    """The tables of a block's directories: one, or several separated by spaces."""
+    runs = find_runs([Path(directory) for directory in directories.split()])
     if not runs:
-        raise FileNotFoundError(f"no run summary (results.json, seed*.json) under {directory}")
+        raise FileNotFoundError(f"no run summary (results.json, seed*.json) under {directories}")
     return report(runs)
 
 

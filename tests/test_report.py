@@ -121,7 +121,7 @@ def test_a_document_block_is_regenerated_and_a_stale_one_is_caught(tmp_path, mon
     assert "| pendulum_m_l | T-MCL | 1 | -20 |" in text and text.endswith("<!-- /report -->\n\ntext\n")
     main(["--check", str(document)])  # fresh now
     assert (
-        update_document(text, lambda directory: "x")
+        update_document(text, lambda directory, views: "x")
         == "# R\n\n<!-- report: runs -->\nx\n<!-- /report -->\n\ntext\n"
     )
 

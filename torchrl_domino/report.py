@@ -30,14 +30,18 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from torchrl_domino.comparisons import format_comparisons, format_per_seed
 from torchrl_domino.paper_figures import model_free_figure
 from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary, find_runs, read_summary
 
 __all__ = ["find_runs", "main", "mean_std", "plot_curves", "read_summary", "report", "update_document"]
 
 REPORT_BLOCK = re.compile(
-    r"(<!-- report: (?P<dir>\S+(?: \S+)*) -->\n)(?P<body>.*?)(<!-- /report -->)", re.DOTALL
+    r"(<!-- report(?P<views>(?: --[a-z-]+)*): (?P<dir>\S+(?: \S+)*) -->\n)(?P<body>.*?)(<!-- /report -->)",
+    re.DOTALL,
 )
+# What a block or the command line shows besides (or, in a block, instead of) the mean ± std tables.
+VIEWS = ("per-seed", "comparisons")
 
 
 @dataclass(frozen=True)
@@ -219,30 +223,45 @@ def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
     return "\n".join(header + lines)
 
 
-def report(runs: Sequence[RunSummary]) -> str:
-    """The tables of ``runs``: one per (algo, budget), titled when there are several."""
-    tables = grouped(runs)
-    if len(tables) == 1:
-        (((algo, budget), rows),) = tables.items()
+def _view(view: str, algo: str, budget: str, rows: dict[tuple, list[RunSummary]]) -> str:
+    if view == "tables":
         return format_table(algo, rows, budget)
-    parts = [
-        f"**{algo}, budget `{budget}`**\n\n{format_table(algo, rows, budget)}"
-        for (algo, budget), rows in tables.items()
-    ]
-    return "\n\n".join(parts)
+    if view == "per-seed":
+        return format_per_seed(METRICS[algo], rows)
+    if view == "comparisons":
+        return format_comparisons(METRICS[algo], rows) or "No claimed pair of methods has runs of both."
+    raise ValueError(f"unknown report view {view!r}; choose from tables, {', '.join(VIEWS)}")
+
+
+def report(runs: Sequence[RunSummary], views: Sequence[str] = ("tables",)) -> str:
+    """The ``views`` of ``runs`` (``tables``: the mean ± std tables; ``per-seed``, ``comparisons``:
+    :mod:`torchrl_domino.comparisons`): one of each per (algo, budget), titled when there are several."""
+    tables = grouped(runs)
+    parts = [_view(view, algo, budget, rows) for (algo, budget), rows in tables.items() for view in views]
+    if len(tables) == 1:
+        return "\n\n".join(parts)
+    titles = [f"**{algo}, budget `{budget}`**" for algo, budget in tables for _ in views]
+    return "\n\n".join(f"{title}\n\n{part}" for title, part in zip(titles, parts, strict=True))
 
 
 def update_document(text: str, render) -> str:
-    """``text`` with each ``<!-- report: <dir> -->`` block's body replaced by ``render(dir)``."""
-    return REPORT_BLOCK.sub(lambda m: f"{m.group(1)}{render(m.group('dir'))}\n{m.group(4)}", text)
+    """``text`` with each ``<!-- report[ --<view>...]: <dir> -->`` block's body replaced by
+    ``render(dir, views)``; a block without a view holds the tables."""
+
+    def block(match: re.Match) -> str:
+        views = tuple(match.group("views").split()) or ("--tables",)
+        body = render(match.group("dir"), tuple(view.removeprefix("--") for view in views))
+        return f"{match.group(1)}{body}\n{match.group(5)}"
+
+    return REPORT_BLOCK.sub(block, text)
 
 
-def _render(directories: str) -> str:
-    """The tables of a block's directories: one, or several separated by spaces."""
+def _render(directories: str, views: Sequence[str] = ("tables",)) -> str:
+    """The ``views`` of a block's directories: one, or several separated by spaces."""
     runs = find_runs([Path(directory) for directory in directories.split()])
     if not runs:
         raise FileNotFoundError(f"no run summary (results.json, seed*.json) under {directories}")
-    return report(runs)
+    return report(runs, views)
 
 
 def plot_curves(runs: Sequence[RunSummary], out: Path, dpi: int = 100) -> list[Path]:
@@ -301,6 +320,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument("--no-figures", action="store_true", help="print the tables only")
     parser.add_argument(
+        "--per-seed", action="store_true", help="also each run's train / test return, seed by seed"
+    )
+    parser.add_argument(
+        "--comparisons",
+        action="store_true",
+        help="also the claimed pairs' gaps of means with Welch's p (torchrl_domino.comparisons)",
+    )
+    parser.add_argument(
         "--update", type=Path, metavar="MARKDOWN", help="regenerate the report blocks of a file"
     )
     parser.add_argument(
@@ -329,9 +356,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         if not runs:
             names = ", ".join(map(str, args.directories))
             raise SystemExit(f"error: no run summary (results.json, seed*.json) under {names}")
-    except (FileNotFoundError, OSError) as error:
+    except (FileNotFoundError, OSError, ValueError) as error:
         raise SystemExit(f"error: {error}") from None
-    print(report(runs))
+    views = ["tables"] + [view for view in VIEWS if getattr(args, view.replace("-", "_"))]
+    print(report(runs, views))
     if not args.no_figures:
         for path in plot_curves(runs, args.out):
             print(f"wrote {path}", file=sys.stderr)

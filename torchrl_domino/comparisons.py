@@ -1,0 +1,145 @@
+"""The paper's claims as comparisons of run summaries: each run's figure seed by seed, and the
+difference of two methods' means over seeds with Welch's t-test, per column of the report's tables.
+
+The paper ranks methods by their means over 5 seeds (Tables 1-2, Figure 3); with 3 to 5 seeds of PPO,
+whose returns move by ±100 between evaluations, a ranking of means says little unless the gap is
+measured against the seed spread. Welch's test (unequal variances, Welch-Satterthwaite degrees of
+freedom) is that measure: ``p`` is the two-sided probability of a gap at least this large between two
+methods that are alike. These tables give the figures that ``docs/results.md`` states its verdicts on
+("holds", "does not hold", "within noise"), regenerated from the committed summaries:
+
+    python -m torchrl_domino.report results/ppo_paper --per-seed --comparisons --no-figures
+
+A document block ``<!-- report --comparisons: <dir> ... -->`` (or ``--per-seed``) holds one of them.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+
+from scipy import stats
+
+from torchrl_domino.run_summaries import RunSummary
+
+__all__ = ["CLAIMED_PAIRS", "format_comparisons", "format_per_seed", "welch"]
+
+# (method, against): the comparisons the paper's claims rest on, in this order. DOMINO over MINO is the
+# decomposition's value; over T-MCL the model-based claim (about 1.5x on HalfCheetah-m-d); T-MCL and
+# PEARL complete Table 1's ranking; against no context and the oracle's own margin, whether a context
+# helps at all.
+CLAIMED_PAIRS = (
+    ("domino", "mino"),
+    ("domino", "tmcl"),
+    ("domino", "pearl"),
+    ("domino", "none"),
+    ("oracle", "none"),
+)
+# Below this p, a gap is named beyond noise (bold in the table).
+SIGNIFICANCE = 0.05
+
+
+def welch(first: Sequence[float], second: Sequence[float]) -> float:
+    """Welch's two-sided p-value for ``mean(first) == mean(second)``; NaN with fewer than 2 values on a
+    side or no spread on either (no test is possible)."""
+    if len(first) < 2 or len(second) < 2 or statistics.stdev(first) + statistics.stdev(second) == 0:
+        return math.nan
+    return float(stats.ttest_ind(first, second, equal_var=False).pvalue)
+
+
+def _gap(value: float) -> str:
+    """Returns' gaps in whole numbers; an error's (below 10) to 3 digits."""
+    return f"{value:+.0f}" if abs(value) >= 10 or value == 0 else f"{value:+.3g}"
+
+
+def _p_value(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+
+
+def _comparison_cell(first: Sequence[float], second: Sequence[float], ratio: bool) -> str:
+    """``+117 (1.45×), p = 0.041``: the gap of the means, their ratio where asked and both are positive,
+    and Welch's p; bold where the gap is beyond noise."""
+    mean_first, mean_second = statistics.mean(first), statistics.mean(second)
+    text = _gap(mean_first - mean_second)
+    if ratio and mean_first > 0 and mean_second > 0:
+        text += f" ({mean_first / mean_second:.2f}×)"
+    p = welch(first, second)
+    if math.isnan(p):
+        return f"{text}, p —"
+    text = f"{text}, {_p_value(p)}"
+    return f"**{text}**" if p < SIGNIFICANCE else text
+
+
+def _base_rows(rows: dict[tuple, list[RunSummary]]) -> dict[tuple[str, str], tuple[str, list[RunSummary]]]:
+    """``{(env, method): (label, runs)}`` of the rows without variant overrides."""
+    return {
+        (env, runs[0].method): (label, runs) for (env, label), runs in rows.items() if not runs[0].variant
+    }
+
+
+def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -> str:
+    """A markdown table, a row per env and :data:`CLAIMED_PAIRS` pair that both have rows: per column of
+    ``metrics`` (the report's :class:`~torchrl_domino.report.Metric` s), the first method's mean over
+    seeds minus the second's, the ratio of the means for returns (the paper's "1.5×"), and Welch's p.
+    Empty when no pair has both rows."""
+    base = _base_rows(rows)
+    lines = []
+    for env in dict.fromkeys(env for env, _ in base):
+        for method, against in CLAIMED_PAIRS:
+            if (env, method) not in base or (env, against) not in base:
+                continue
+            (label, first), (other, second) = base[(env, method)], base[(env, against)]
+            cells = [
+                _comparison_cell(
+                    [metric.value(run.history) for run in first],
+                    [metric.value(run.history) for run in second],
+                    ratio=not metric.lower_is_better,
+                )
+                for metric in metrics
+            ]
+            lines.append(
+                f"| {env} | {label} − {other} | {len(first)} / {len(second)} | {' | '.join(cells)} |"
+            )
+    if not lines:
+        return ""
+    header = [
+        "Each method's mean over seeds minus the other's (the ratio of the two where both returns are "
+        "positive), and Welch's two-sided p; **bold** where p < 0.05. In the MSE columns a negative "
+        "gap is the first method's advantage.",
+        "",
+        f"| env | comparison | seeds | {' | '.join(m.header for m in metrics)} |",
+        "|---|---|---|" + "---|" * len(metrics),
+    ]
+    return "\n".join(header + lines)
+
+
+def _figure(metric, value: float) -> str:
+    """A return in whole numbers, an error (lower is better) to 4 digits."""
+    return f"{value:.4g}" if metric.lower_is_better else f"{value:.0f}"
+
+
+def format_per_seed(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -> str:
+    """A markdown table of each run's figure, a row per (env, method), a column per seed: the first two
+    of ``metrics`` joined ``a / b`` (PPO: the last evaluation's train / test return), then their means
+    ± std over seeds, as the report's table gives them."""
+    from torchrl_domino.report import mean_std  # here: the report imports this module
+
+    shown = metrics[:2]
+    seeds = sorted({run.seed for runs in rows.values() for run in runs})
+    lines = [
+        f"Each seed's {' / '.join(m.header for m in shown)} at the last evaluation"
+        + (", then the mean ± std over seeds." if len(seeds) > 1 else "."),
+        "",
+        f"| env | method | {' | '.join(f'seed {seed}' for seed in seeds)} | mean ± std |",
+        "|---|---|" + "---|" * (len(seeds) + 1),
+    ]
+    for (env, label), runs in rows.items():
+        by_seed = {run.seed: run for run in runs}
+        cells = [
+            " / ".join(_figure(m, m.value(by_seed[seed].history)) for m in shown) if seed in by_seed else ""
+            for seed in seeds
+        ]
+        spread = " / ".join(mean_std([m.value(run.history) for run in runs]) for m in shown)
+        lines.append(f"| {env} | {label} | {' | '.join(cells)} | {spread} |")
+    return "\n".join(lines)

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 from scipy import stats
 
+from torchrl_domino.markdown_tables import captioned_table, mean_std
 from torchrl_domino.run_summaries import RunSummary
 
 __all__ = ["CLAIMED_PAIRS", "format_comparisons", "format_per_seed", "welch"]
@@ -101,17 +102,14 @@ def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -
             lines.append(
                 f"| {env} | {label} − {other} | {len(first)} / {len(second)} | {' | '.join(cells)} |"
             )
-    if not lines:
-        return ""
-    header = [
+    return captioned_table(
         "Each method's mean over seeds minus the other's (the ratio of the two where both returns are "
         "positive), and Welch's two-sided p; **bold** where p < 0.05. In the MSE columns a negative "
         "gap is the first method's advantage.",
-        "",
-        f"| env | comparison | seeds | {' | '.join(m.header for m in metrics)} |",
-        "|---|---|---|" + "---|" * len(metrics),
-    ]
-    return "\n".join(header + lines)
+        "comparison",
+        metrics,
+        lines,
+    )
 
 
 def _figure(metric, value: float) -> str:
@@ -123,8 +121,6 @@ def format_per_seed(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -> s
     """A markdown table of each run's figure, a row per (env, method), a column per seed: the first two
     of ``metrics`` joined ``a / b`` (PPO: the last evaluation's train / test return), then their means
     ± std over seeds, as the report's table gives them."""
-    from torchrl_domino.report import mean_std  # here: the report imports this module
-
     shown = metrics[:2]
     seeds = sorted({run.seed for runs in rows.values() for run in runs})
     lines = [

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from torchrl_domino.comparisons import format_comparisons, format_per_seed
+from torchrl_domino.markdown_tables import captioned_table, mean_std
 from torchrl_domino.paper_figures import model_free_figure
 from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary, find_runs, read_summary
 
@@ -85,17 +86,6 @@ def _order(run: RunSummary) -> tuple:
     base = run.method.removesuffix(NO_ADAPT)  # a method's variant w/o adaptive planning right after it
     method = list(LABELS).index(base) if base in LABELS else len(LABELS)
     return (env, run.env, method, base, run.method, run.variant, run.seed)
-
-
-def mean_std(values: Sequence[float]) -> str:
-    """``mean ± std`` over seeds; returns (|mean| ≥ 100) in whole numbers, small errors to 4 digits."""
-    mean = statistics.mean(values)
-    whole = abs(mean) >= 100
-    text = f"{mean:.0f}" if whole else f"{mean:.4g}"
-    if len(values) == 1:
-        return text
-    std = statistics.stdev(values)
-    return f"{text} ± {std:.0f}" if whole else f"{text} ± {std:.2g}"
 
 
 # Algos whose rows join another algo's table: PEARL is a model-free row beside PPO+DOMINO (Tables 1-2).
@@ -210,17 +200,14 @@ def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
             ahead = o < n if metric.lower_is_better else o > n
             cells.append(f"{(m - n) / (o - n):.2f}" if ahead else "—")
         lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} |")
-    if not lines:
-        return ""
-    header = [
+    return captioned_table(
         "Share of the oracle's margin over no context recovered, per column: (method − none) / "
         "(oracle − none) of the means over seeds; 1 is the oracle's, 0 no context's, — where the oracle "
         "is not ahead of no context.",
-        "",
-        f"| env | method | seeds | {' | '.join(m.header for m in metrics)} |",
-        "|---|---|---|" + "---|" * len(metrics),
-    ]
-    return "\n".join(header + lines)
+        "method",
+        metrics,
+        lines,
+    )
 
 
 def _view(view: str, algo: str, budget: str, rows: dict[tuple, list[RunSummary]]) -> str:

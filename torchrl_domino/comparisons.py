@@ -104,8 +104,9 @@ def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -
             )
     return captioned_table(
         "Each method's mean over seeds minus the other's (the ratio of the two where both returns are "
-        "positive), and Welch's two-sided p; **bold** where p < 0.05. In the MSE columns a negative "
-        "gap is the first method's advantage.",
+        "positive), and Welch's two-sided p; **bold** where p < 0.05, uncorrected for the number of "
+        "comparisons (among 20 gaps between alike methods, one such p is expected by chance). In the MSE "
+        "columns a negative gap is the first method's advantage.",
         "comparison",
         metrics,
         lines,

@@ -49,21 +49,17 @@ def welch(first: Sequence[float], second: Sequence[float]) -> float:
     return float(stats.ttest_ind(first, second, equal_var=False).pvalue)
 
 
-def _gap(value: float) -> str:
-    """Returns' gaps in whole numbers; an error's (below 10) to 3 digits."""
-    return f"{value:+.0f}" if abs(value) >= 10 or value == 0 else f"{value:+.3g}"
-
-
 def _p_value(p: float) -> str:
     return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
 
 
-def _comparison_cell(first: Sequence[float], second: Sequence[float], ratio: bool) -> str:
-    """``+117 (1.45×), p = 0.041``: the gap of the means, their ratio where asked and both are positive,
-    and Welch's p; bold where the gap is beyond noise."""
+def _comparison_cell(first: Sequence[float], second: Sequence[float], error: bool) -> str:
+    """``+117 (1.45×), p = 0.041``: the gap of the means (a return's in whole numbers, an ``error``'s
+    to 3 digits), for returns their ratio where both are positive, and Welch's p; bold where the gap is
+    beyond noise."""
     mean_first, mean_second = statistics.mean(first), statistics.mean(second)
-    text = _gap(mean_first - mean_second)
-    if ratio and mean_first > 0 and mean_second > 0:
+    text = f"{mean_first - mean_second:+.3g}" if error else f"{mean_first - mean_second:+.0f}"
+    if not error and mean_first > 0 and mean_second > 0:
         text += f" ({mean_first / mean_second:.2f}×)"
     p = welch(first, second)
     if math.isnan(p):
@@ -95,7 +91,7 @@ def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -
                 _comparison_cell(
                     [metric.value(run.history) for run in first],
                     [metric.value(run.history) for run in second],
-                    ratio=not metric.lower_is_better,
+                    error=metric.lower_is_better,
                 )
                 for metric in metrics
             ]

@@ -249,3 +249,19 @@ def test_pearl_at_another_budget_joins_ppos_table_with_its_budget_named(tmp_path
     document.write_text("<!-- report: paper medium -->\n<!-- /report -->\n")
     main(["--update", str(document)])
     assert "PEARL [budget=medium]" in document.read_text()
+
+
+def test_a_margin_inside_the_seed_spread_gets_no_share(tmp_path):
+    # train: the oracle 10 ahead of no context with seed spreads of 141 (Welch's p = 0.95); test:
+    # 100 ahead with spreads of 1 (p < 0.001)
+    for recipe, seeds in (
+        ("ppo_oracle", [(-300, -400), (-100, -402)]),
+        ("ppo_none", [(-310, -500), (-110, -502)]),
+        ("ppo_domino", [(-305, -450), (-105, -452)]),
+    ):
+        for seed, returns in enumerate(seeds):
+            write_summary(
+                tmp_path / recipe / f"seed{seed}.json", "ppo", recipe, "pendulum_m_l", seed, [returns]
+            )
+    lines = report(find_runs([tmp_path])).splitlines()
+    assert lines[-1] == "| pendulum_m_l | PPO+DOMINO | 2 | — | 0.50 | — | 0.50 |"

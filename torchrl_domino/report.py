@@ -22,6 +22,7 @@ at one only, with their budget in the row's name.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import statistics
 import sys
@@ -30,7 +31,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from torchrl_domino.comparisons import format_comparisons, format_per_seed
+from torchrl_domino.comparisons import SIGNIFICANCE, format_comparisons, format_per_seed, welch
 from torchrl_domino.markdown_tables import captioned_table, mean_std
 from torchrl_domino.paper_figures import model_free_figure
 from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary, find_runs, read_summary
@@ -177,11 +178,23 @@ def _reference_rows(rows: dict[tuple, list[RunSummary]], env: str) -> dict[str, 
     }
 
 
+def _margin_is_real(metric: Metric, oracle: Sequence[RunSummary], none: Sequence[RunSummary]) -> bool:
+    """Whether the oracle is ahead of no context on ``metric``, and, where both have 2 seeds or more,
+    beyond noise (Welch's p < 0.05): a share of a margin inside the seed spread is noise."""
+    oracle_values = [metric.value(run.history) for run in oracle]
+    none_values = [metric.value(run.history) for run in none]
+    gap = statistics.mean(oracle_values) - statistics.mean(none_values)
+    if not (gap < 0 if metric.lower_is_better else gap > 0):
+        return False
+    p = welch(oracle_values, none_values)
+    return math.isnan(p) or p < SIGNIFICANCE
+
+
 def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
     """What share of the oracle's margin over no context each other row recovers, per column:
     ``(method − none) / (oracle − none)`` of the means over seeds (1: the oracle's, 0: no context's, below
-    0: worse than no context), ``—`` where the oracle is not ahead of no context. Empty when no env has
-    both an oracle and a no-context row."""
+    0: worse than no context), ``—`` where the oracle is not ahead of no context beyond noise
+    (:func:`_margin_is_real`). Empty when no env has both an oracle and a no-context row."""
     metrics = METRICS[algo]
 
     def means(runs: Sequence[RunSummary]) -> list[float]:
@@ -197,13 +210,13 @@ def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
         oracle, none, method = means(references["oracle"]), means(references["none"]), means(runs)
         cells = []
         for metric, o, n, m in zip(metrics, oracle, none, method, strict=True):
-            ahead = o < n if metric.lower_is_better else o > n
-            cells.append(f"{(m - n) / (o - n):.2f}" if ahead else "—")
+            real = _margin_is_real(metric, references["oracle"], references["none"])
+            cells.append(f"{(m - n) / (o - n):.2f}" if real else "—")
         lines.append(f"| {env} | {label} | {len(runs)} | {' | '.join(cells)} |")
     return captioned_table(
         "Share of the oracle's margin over no context recovered, per column: (method − none) / "
         "(oracle − none) of the means over seeds; 1 is the oracle's, 0 no context's, — where the oracle "
-        "is not ahead of no context.",
+        "is not ahead of no context, or (with 2 seeds or more of each) not beyond noise (Welch's p ≥ 0.05).",
         "method",
         metrics,
         lines,

@@ -42,8 +42,9 @@ REPORT_BLOCK = re.compile(
     r"(<!-- report(?P<views>(?: --[a-z-]+)*): (?P<dir>\S+(?: \S+)*) -->\n)(?P<body>.*?)(<!-- /report -->)",
     re.DOTALL,
 )
-# What a block or the command line shows besides (or, in a block, instead of) the mean ± std tables.
-VIEWS = ("per-seed", "comparisons")
+# What a block or the command line shows: the mean ± std tables (a block's default, always on the
+# command line), and the comparisons module's views (--per-seed, --comparisons).
+VIEWS = ("tables", "per-seed", "comparisons")
 
 
 @dataclass(frozen=True)
@@ -230,7 +231,7 @@ def _view(view: str, algo: str, budget: str, rows: dict[tuple, list[RunSummary]]
         return format_per_seed(METRICS[algo], rows)
     if view == "comparisons":
         return format_comparisons(METRICS[algo], rows) or "No claimed pair of methods has runs of both."
-    raise ValueError(f"unknown report view {view!r}; choose from tables, {', '.join(VIEWS)}")
+    raise ValueError(f"unknown report view {view!r}; choose from {', '.join(VIEWS)}")
 
 
 def report(runs: Sequence[RunSummary], views: Sequence[str] = ("tables",)) -> str:
@@ -249,8 +250,8 @@ def update_document(text: str, render) -> str:
     ``render(dir, views)``; a block without a view holds the tables."""
 
     def block(match: re.Match) -> str:
-        views = tuple(match.group("views").split()) or ("--tables",)
-        body = render(match.group("dir"), tuple(view.removeprefix("--") for view in views))
+        views = tuple(view.removeprefix("--") for view in match.group("views").split()) or ("tables",)
+        body = render(match.group("dir"), views)
         return f"{match.group(1)}{body}\n{match.group(5)}"
 
     return REPORT_BLOCK.sub(block, text)
@@ -358,7 +359,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise SystemExit(f"error: no run summary (results.json, seed*.json) under {names}")
     except (FileNotFoundError, OSError, ValueError) as error:
         raise SystemExit(f"error: {error}") from None
-    views = ["tables"] + [view for view in VIEWS if getattr(args, view.replace("-", "_"))]
+    views = ["tables"] + [view for view in VIEWS[1:] if getattr(args, view.replace("-", "_"))]
     print(report(runs, views))
     if not args.no_figures:
         for path in plot_curves(runs, args.out):

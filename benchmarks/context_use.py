@@ -2,15 +2,19 @@
 
 For each PPO run (its last checkpoint, ``torchrl_domino.analysis.load_run``), the deterministic actor
 plays ``--episodes`` episodes on every setting the run evaluates (train first, then test; each episode
-from another start), three ways:
+from another start), in up to four ways:
 
 * **true**: the context the run's encoder writes, as in its evaluations;
 * **zero**: the context set to 0. For the oracle that is the centre of the train range of every
   confounder (``ConfounderScaling``), so the policy acts as if every setting were the average one;
 * **rolled**: each setting gets the context of the setting half the list away (test settings get train
-  settings' contexts and the other way round): a context of the right kind, for the wrong dynamics.
+  settings' contexts and the other way round): a context of the right kind, for the wrong dynamics;
+* **clipped** (the oracle only): every confounder clipped into its train range, the ``[−1, 1]`` of
+  ``ConfounderScaling``. A train setting's context is unchanged; a test setting gets the nearest train
+  value of each confounder. This is the oracle that never extrapolates: trained the same way (its train
+  contexts are all in range), so the true-against-clipped gap on test is what extrapolating costs.
 
-If the three returns are level, the policy does not use the context, whatever the context holds: a
+If the returns are level, the policy does not use the context, whatever the context holds: a
 learned context cannot show its worth through it. Plain PPO (no context) is scored once, as ``true``.
 Mean return per split and way, over settings and episodes, with the standard error over episodes.
 
@@ -31,12 +35,23 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl_domino import keys
 from torchrl_domino.analysis.loading import load_run
 from torchrl_domino.machine import machine_header
+from torchrl_domino.modules.oracle_encoder import OracleContextEncoder
 
 WAYS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "true": lambda context: context,
     "zero": torch.zeros_like,
     "rolled": lambda context: context.roll(context.shape[0] // 2, dims=0),
+    "clipped": lambda context: context.clamp(-1.0, 1.0),
 }
+ORACLE_ONLY = ("clipped",)  # a learned context has no train range to clip into
+
+
+def ways_for(encoder: object) -> list[str]:
+    """The ways of :data:`WAYS` that mean something for ``encoder`` (``None``: plain PPO, ``true`` only)."""
+    if encoder is None:
+        return ["true"]
+    oracle = isinstance(encoder, OracleContextEncoder)
+    return [way for way in WAYS if oracle or way not in ORACLE_ONLY]
 
 
 def with_context_replaced(actor: TensorDictModule, way: str) -> Callable[[TensorDictBase], TensorDictBase]:
@@ -53,7 +68,7 @@ def context_use(run_dir: Path, episodes: int, seed: int) -> dict[str, dict[str, 
     run = load_run(run_dir)
     trainer = run.trainer
     env = trainer._evaluation_env_built()
-    ways = list(WAYS) if trainer.encoder is not None else ["true"]
+    ways = ways_for(trainer.encoder)
     scores = {}
     for way in ways:
         policy = with_context_replaced(trainer.actor, way)

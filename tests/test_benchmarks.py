@@ -169,7 +169,9 @@ def test_the_ppo_diagnostics_score_a_runs_critic_and_its_use_of_the_context(tmp_
     assert float(saved["return_stats.std"][0]) != 1.0
     assert load_run(run_dir).trainer.return_scaler.scale == float(saved["return_stats.std"][0])
     scores = context_use(run_dir, episodes=2, seed=0)
-    assert list(scores) == list(WAYS)
+    assert list(scores) == list(WAYS)  # the oracle: every way, ``clipped`` included
+    # on train settings the oracle's context is in range, so clipping it changes nothing
+    assert scores["clipped"]["train"] == pytest.approx(scores["true"]["train"], rel=1e-6)
     for splits in scores.values():
         assert set(splits) == {"train", "test"}
         assert all(mean <= 0 and error >= 0 for mean, error in splits.values())  # Pendulum's rewards are ≤ 0

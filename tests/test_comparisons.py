@@ -77,3 +77,28 @@ def test_a_document_block_names_its_view_and_an_unknown_view_is_a_one_line_error
     allowed = "choose from tables, per-seed, comparisons"
     with pytest.raises(SystemExit, match=rf"unknown report view 'ranks'; {allowed}"):
         main(["--update", str(document)])
+
+
+def test_a_pair_is_compared_within_one_variant_never_across(tmp_path):
+    eight_envs = ("env.num_envs=8",)
+    for recipe, extra, train in [
+        ("ppo_oracle", eight_envs, -100),
+        ("ppo_none", eight_envs, -300),
+        ("ppo_none", (), -900),  # the default variant: no oracle of its own to be compared with
+    ]:
+        for seed in range(2):
+            write_summary(
+                tmp_path / recipe / "-".join(extra) / f"seed{seed}.json",
+                "ppo",
+                recipe,
+                "pendulum_m_l",
+                seed,
+                [(train + 10 * seed, -500)],
+                extra=extra,
+            )
+    rows = [line for line in report(find_runs([tmp_path]), ["comparisons"]).splitlines() if "−" in line]
+    assert len(rows) == 1
+    assert rows[0].startswith(
+        "| pendulum_m_l | PPO+oracle (true confounders) [env.num_envs=8] − plain PPO [env.num_envs=8] "
+        "| 2 / 2 | **+200, p = 0.001** |"  # t = 28.3 on 2 degrees of freedom
+    )

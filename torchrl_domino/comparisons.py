@@ -68,25 +68,30 @@ def _comparison_cell(first: Sequence[float], second: Sequence[float], error: boo
     return f"**{text}**" if p < SIGNIFICANCE else text
 
 
-def _base_rows(rows: dict[tuple, list[RunSummary]]) -> dict[tuple[str, str], tuple[str, list[RunSummary]]]:
-    """``{(env, method): (label, runs)}`` of the rows without variant overrides."""
-    return {
-        (env, runs[0].method): (label, runs) for (env, label), runs in rows.items() if not runs[0].variant
-    }
+def _rows_by_variant(
+    rows: dict[tuple, list[RunSummary]],
+) -> dict[tuple[str, tuple[str, ...], str], tuple[str, list[RunSummary]]]:
+    """``{(env, variant, method): (label, runs)}``: a pair is only compared within one variant, the
+    same overrides on both sides (``env.num_envs=8`` against ``env.num_envs=8``)."""
+    return {(env, runs[0].variant, runs[0].method): (label, runs) for (env, label), runs in rows.items()}
 
 
 def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -> str:
-    """A markdown table, a row per env and :data:`CLAIMED_PAIRS` pair that both have rows: per column of
-    ``metrics`` (the report's :class:`~torchrl_domino.report.Metric` s), the first method's mean over
-    seeds minus the second's, the ratio of the means for returns (the paper's "1.5×"), and Welch's p.
-    Empty when no pair has both rows."""
-    base = _base_rows(rows)
+    """A markdown table, a row per env, variant and :data:`CLAIMED_PAIRS` pair that both have rows of
+    (the same variant overrides on both sides): per column of ``metrics`` (the report's
+    :class:`~torchrl_domino.report.Metric` s), the first method's mean over seeds minus the second's,
+    the ratio of the means for returns (the paper's "1.5×"), and Welch's p. Empty when no pair has both
+    rows."""
+    by_variant = _rows_by_variant(rows)
     lines = []
-    for env in dict.fromkeys(env for env, _ in base):
+    for env, variant in dict.fromkeys((env, variant) for env, variant, _ in by_variant):
         for method, against in CLAIMED_PAIRS:
-            if (env, method) not in base or (env, against) not in base:
+            if (env, variant, method) not in by_variant or (env, variant, against) not in by_variant:
                 continue
-            (label, first), (other, second) = base[(env, method)], base[(env, against)]
+            (label, first), (other, second) = (
+                by_variant[(env, variant, method)],
+                by_variant[(env, variant, against)],
+            )
             cells = [
                 _comparison_cell(
                     [metric.value(run.history) for run in first],

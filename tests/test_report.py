@@ -265,3 +265,28 @@ def test_a_margin_inside_the_seed_spread_gets_no_share(tmp_path):
             )
     lines = report(find_runs([tmp_path])).splitlines()
     assert lines[-1] == "| pendulum_m_l | PPO+DOMINO | 2 | — | 0.50 | — | 0.50 |"
+
+
+def test_a_variant_shares_the_margin_of_its_own_oracle_and_no_context(tmp_path):
+    eight_envs = ("env.num_envs=8",)
+    for recipe, extra, train in [
+        ("ppo_oracle", (), -300),
+        ("ppo_none", (), -500),
+        ("ppo_oracle", eight_envs, -100),
+        ("ppo_none", eight_envs, -200),
+        ("ppo_domino", eight_envs, -150),
+    ]:
+        write_summary(
+            tmp_path / recipe / "-".join(extra) / "seed0.json",
+            "ppo",
+            recipe,
+            "pendulum_m_l",
+            0,
+            [(train, train)],
+            extra=extra,
+        )
+    shares = report(find_runs([tmp_path])).split("Share of the oracle's margin")[1].splitlines()
+    rows = [line for line in shares if line.startswith("| pendulum_m_l")]
+    # (-150 - -200) / (-100 - -200) against its own variant's references; against the default ones it
+    # would read (-150 - -500) / (-300 - -500) = 1.75; the references themselves get no share row
+    assert rows == ["| pendulum_m_l | PPO+DOMINO [env.num_envs=8] | 1 | 0.50 | 0.50 | 0.50 | 0.50 |"]

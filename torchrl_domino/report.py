@@ -170,13 +170,22 @@ def format_table(algo: str, rows: dict[tuple, list[RunSummary]], budget: str | N
     return "\n".join(lines) + (f"\n\n{shares}" if shares else "")
 
 
-def _reference_rows(rows: dict[tuple, list[RunSummary]], env: str) -> dict[str, list[RunSummary]]:
-    """The oracle's and no context's rows of ``env`` (without variants), by method."""
-    return {
-        runs[0].method: runs
-        for (row_env, _), runs in rows.items()
-        if row_env == env and not runs[0].variant and runs[0].method in ("oracle", "none")
-    }
+def _reference_rows(
+    rows: dict[tuple, list[RunSummary]], env: str, variant: tuple[str, ...]
+) -> dict[str, list[RunSummary]]:
+    """The oracle's and no context's rows of ``env``, by method: those run with ``variant``'s overrides
+    where it has both (``env.num_envs=8`` against ``env.num_envs=8``, as the comparisons pair them),
+    else those without overrides."""
+
+    def of(overrides: tuple[str, ...]) -> dict[str, list[RunSummary]]:
+        return {
+            runs[0].method: runs
+            for (row_env, _), runs in rows.items()
+            if row_env == env and runs[0].variant == overrides and runs[0].method in ("oracle", "none")
+        }
+
+    same = of(variant)
+    return same if len(same) == 2 else of(())
 
 
 def _margin_is_real(metric: Metric, oracle: Sequence[RunSummary], none: Sequence[RunSummary]) -> bool:
@@ -203,8 +212,8 @@ def format_margin_shares(algo: str, rows: dict[tuple, list[RunSummary]]) -> str:
 
     lines = []
     for (env, label), runs in rows.items():
-        references = _reference_rows(rows, env)
-        if (runs[0].method in ("oracle", "none") and not runs[0].variant) or len(references) < 2:
+        references = _reference_rows(rows, env, runs[0].variant)
+        if len(references) < 2 or any(runs is reference for reference in references.values()):
             continue
         if runs[0].budget != references["oracle"][0].budget:  # a joined row of another budget
             continue

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,8 @@ from torchrl_domino.analysis import (
 from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
 from torchrl_domino.analyze import main
 from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # cross_score
 
 SMOKE = ("budget=smoke", "progress=false")  # and a logger of each fixture's own
 FAST = AnalysisOptions(episodes_per_setting=1, train_settings=3, stride=1, progress=False)
@@ -324,3 +327,38 @@ def test_the_grid_gets_a_row_of_panels_per_value_of_a_third_confounder():
     assert sorted(names) == sorted(
         f"panel:{metric}:crippled_joint {j}" for metric in ("episode_return", "one_step_mse") for j in (4, 5)
     )
+
+
+def test_cross_scoring_scores_one_set_of_episodes_with_every_runs_model(wandb_run, none_run):
+    """benchmarks/cross_score.py: each acting run's episodes are scored by both models, the episodes'
+    return does not depend on the model, and a run's own score on its episodes is setting_scores'."""
+    from cross_score import cross_scores
+
+    from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
+    from torchrl_domino.analysis.loading import load_run
+
+    runs = {"domino": load_run(wandb_run), "none": load_run(none_run)}
+    try:
+        rows = cross_scores(runs, train_settings=2, test_settings=2, progress=False)
+        assert {(r.episodes_of, r.model_of, r.split) for r in rows} == {
+            (a, m, s) for a in runs for m in runs for s in ("train", "test")
+        }
+        by = {(r.episodes_of, r.model_of, r.split): r for r in rows}
+        for actor in runs:
+            for split in ("train", "test"):
+                assert by[actor, "domino", split].episode_return == by[actor, "none", split].episode_return
+                assert by[actor, "domino", split].settings == 2
+                assert by[actor, "domino", split].one_step_mse != by[actor, "none", split].one_step_mse
+        space = runs["domino"].info.confounder_space
+        episodes = collect_episodes(
+            runs["domino"], choose_settings(space, 2, 2), 1, policy="run", progress=False
+        )
+        own = [s for s in setting_scores(runs["domino"], episodes) if s.split == "test"]
+        assert math.isclose(
+            by["domino", "domino", "test"].multi_step_mse,
+            sum(s.multi_step_mse for s in own) / len(own),
+            rel_tol=1e-6,
+        )
+    finally:
+        for run in runs.values():
+            run.close()

@@ -1,0 +1,152 @@
+"""Is a run's low return its model's error? Score every run's model on the same episodes.
+
+A model-based run's own evaluation measures its prediction errors on its own planner's episodes, so
+two runs that reach different states are scored on different data. This script collects episodes
+once per acting run (``--policy run``: that run's CEM planner; ``--policy random``: uniform actions,
+one set shared by all) in the same settings and initial states, and scores them with every run's
+final model, the function the runs' evaluation uses (:func:`~torchrl_domino.analysis.setting_scores`).
+Each row: whose episodes, whose model, split, the episodes' return and the 1-step and
+``algo.prediction_horizon``-step MSE.
+
+    python benchmarks/cross_score.py <run_dir> <run_dir> ...             # each run's planner, 4 + 4 settings
+    python benchmarks/cross_score.py <run_dir> <run_dir> --policy random --train-settings 8 \
+        --test-settings all
+
+The runs must be of one env (the settings are drawn from its grid). A run directory keeps its
+checkpoint (``checkpoints/last.pt``); issue 28's figures in docs/results.md came from here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
+from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run
+from torchrl_domino.machine import machine_header
+from torchrl_domino.training.checkpoint import CheckpointError
+
+SPLITS = ("train", "test")
+
+
+@dataclass(frozen=True)
+class CrossScore:
+    """One split's means over its settings: ``episodes_of``'s episodes scored by ``model_of``'s model."""
+
+    episodes_of: str
+    model_of: str
+    split: str
+    settings: int
+    episode_return: float
+    one_step_mse: float
+    multi_step_mse: float
+
+
+def _count_or_all(text: str) -> int | None:
+    if text == "all":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an int or 'all'") from None
+
+
+def _check_one_env(runs: dict[str, LoadedRun]) -> None:
+    env_ids = {name: run.cfg.env.env_id for name, run in runs.items()}
+    if len(set(env_ids.values())) > 1:
+        raise AnalysisError(f"the runs are of different envs ({env_ids}); cross-scoring needs one env")
+
+
+def cross_scores(
+    runs: dict[str, LoadedRun],
+    train_settings: int | None = 4,
+    test_settings: int | None = 4,
+    policy: str = "run",
+    seed: int = 0,
+    progress: bool = True,
+) -> list[CrossScore]:
+    """Every run's model on every acting run's episodes (``policy="random"``: one shared set,
+    labelled ``random``), one episode per setting, per split."""
+    _check_one_env(runs)
+    first = next(iter(runs.values()))
+    settings = choose_settings(first.info.confounder_space, train_settings, test_settings)
+    actors = runs if policy == "run" else {"random": first}
+    rows = []
+    for actor_name, actor in actors.items():
+        episodes = collect_episodes(actor, settings, 1, seed=seed, policy=policy, progress=progress)
+        for model_name, scorer in runs.items():
+            scores = setting_scores(scorer, episodes)
+            for split in SPLITS:
+                chosen = [s for s in scores if s.split == split]
+                rows.append(
+                    CrossScore(
+                        episodes_of=actor_name,
+                        model_of=model_name,
+                        split=split,
+                        settings=len(chosen),
+                        episode_return=statistics.mean(s.episode_return for s in chosen),
+                        one_step_mse=statistics.mean(s.one_step_mse for s in chosen),
+                        multi_step_mse=statistics.mean(s.multi_step_mse for s in chosen),
+                    )
+                )
+    return rows
+
+
+def format_table(rows: Sequence[CrossScore]) -> str:
+    """A markdown table, a row per (episodes, model, split)."""
+    lines = [
+        "| episodes of | model of | split | settings | return | 1-step MSE | multi-step MSE |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r.episodes_of} | {r.model_of} | {r.split} | {r.settings} | {r.episode_return:.1f} "
+        f"| {r.one_step_mse:.3f} | {r.multi_step_mse:.3f} |"
+        for r in rows
+    ]
+    return "\n".join(lines)
+
+
+def _run_names(run_dirs: Sequence[str]) -> list[str]:
+    """Each run's directory name, or its position where two share one."""
+    names = [Path(d).name for d in run_dirs]
+    return names if len(set(names)) == len(names) else [f"run{i}:{n}" for i, n in enumerate(names)]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run_dirs", nargs="+", help="model-based run directories (one env)")
+    parser.add_argument("--policy", choices=POLICIES, default="run", help="whose actions (default: run)")
+    parser.add_argument("--train-settings", type=_count_or_all, default=4, help="or 'all' (default 4)")
+    parser.add_argument("--test-settings", type=_count_or_all, default=4, help="or 'all' (default 4)")
+    parser.add_argument("--seed", type=int, default=0, help="initial states and actions")
+    parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON here")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    print(machine_header())
+    runs = {}
+    try:
+        for name, run_dir in zip(_run_names(args.run_dirs), args.run_dirs, strict=True):
+            run = load_run(run_dir)
+            if run.dynamics is None:
+                raise AnalysisError(f"{run_dir} is a {run.kind} run; cross-scoring needs a model")
+            runs[name] = run
+        rows = cross_scores(
+            runs, args.train_settings, args.test_settings, args.policy, args.seed, not args.no_progress
+        )
+    except (AnalysisError, CheckpointError) as error:
+        raise SystemExit(f"error: {error}") from None
+    finally:
+        for run in runs.values():
+            run.close()
+    print(format_table(rows))
+    if args.out is not None:
+        args.out.write_text(json.dumps([asdict(r) for r in rows], indent=1))
+        print(f"rows: {args.out}")
+
+
+if __name__ == "__main__":
+    main()

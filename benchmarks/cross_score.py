@@ -27,6 +27,7 @@ from pathlib import Path
 
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
 from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run
+from torchrl_domino.analyze import _count_or_all  # the same 'N or all' settings argument
 from torchrl_domino.machine import machine_header
 from torchrl_domino.training.checkpoint import CheckpointError
 
@@ -44,15 +45,6 @@ class CrossScore:
     episode_return: float
     one_step_mse: float
     multi_step_mse: float
-
-
-def _count_or_all(text: str) -> int | None:
-    if text == "all":
-        return None
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an int or 'all'") from None
 
 
 def _check_one_env(runs: dict[str, LoadedRun]) -> None:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
 from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run
-from torchrl_domino.analyze import _count_or_all  # the same 'N or all' settings argument
+from torchrl_domino.analyze import count_or_all
 from torchrl_domino.machine import machine_header
 from torchrl_domino.training.checkpoint import CheckpointError
 
@@ -112,8 +112,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run_dirs", nargs="+", help="model-based run directories (one env)")
     parser.add_argument("--policy", choices=POLICIES, default="run", help="whose actions (default: run)")
-    parser.add_argument("--train-settings", type=_count_or_all, default=4, help="or 'all' (default 4)")
-    parser.add_argument("--test-settings", type=_count_or_all, default=4, help="or 'all' (default 4)")
+    parser.add_argument("--train-settings", type=count_or_all, default=4, help="or 'all' (default 4)")
+    parser.add_argument("--test-settings", type=count_or_all, default=4, help="or 'all' (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="initial states and actions")
     parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON here")
     parser.add_argument("--no-progress", action="store_true")

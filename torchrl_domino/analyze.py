@@ -25,7 +25,8 @@ from torchrl_domino.analysis.pipeline import AnalysisOptions, analyze_run
 from torchrl_domino.training.checkpoint import CheckpointError
 
 
-def _count_or_all(text: str) -> int | None:
+def count_or_all(text: str) -> int | None:
+    """Parse a settings-count argument: an int, or ``'all'`` (returned as ``None``)."""
     if text == "all":
         return None
     try:
@@ -51,13 +52,13 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--train-settings",
-        type=_count_or_all,
+        type=count_or_all,
         default=defaults.train_settings,
         help=f"train settings, spread over the grid, or 'all' (default {defaults.train_settings})",
     )
     p.add_argument(
         "--test-settings",
-        type=_count_or_all,
+        type=count_or_all,
         default=defaults.test_settings,
         help="test settings or 'all' (default all)",
     )

@@ -11,6 +11,12 @@ Each row: whose episodes, whose model, split, the episodes' return and the 1-ste
     python benchmarks/cross_score.py <run_dir> <run_dir> ...             # each run's planner, 4 + 4 settings
     python benchmarks/cross_score.py <run_dir> <run_dir> --policy random --train-settings 8 \
         --test-settings all
+    python benchmarks/cross_score.py <run_dir> --planner population=1000 --planner iterations=10
+
+``--planner KEY=VALUE`` replaces a key of every run's saved planner config (CEM's ``population``,
+``iterations``, ``horizon``, …) before it acts, to ask whether a trained model earns more with more
+search; the run directories are not changed. ``--seed`` draws other initial states and CEM samples
+in the same settings: its spread is the return's evaluation noise.
 
 The runs must be of one env (the settings are drawn from its grid). A run directory keeps its
 checkpoint (``checkpoints/last.pt``); issue 28's figures in docs/results.md came from here.
@@ -26,7 +32,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
-from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run
+from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run, planner_overrides
 from torchrl_domino.analyze import count_or_all
 from torchrl_domino.machine import machine_header
 from torchrl_domino.training.checkpoint import CheckpointError
@@ -115,14 +121,24 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--train-settings", type=count_or_all, default=4, help="or 'all' (default 4)")
     parser.add_argument("--test-settings", type=count_or_all, default=4, help="or 'all' (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="initial states and actions")
+    parser.add_argument(
+        "--planner",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="replace a key of every run's planner config (repeatable), e.g. population=1000",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON here")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     print(machine_header())
     runs = {}
     try:
+        planner = planner_overrides(args.planner)
+        if planner:
+            print("planner overrides: " + ", ".join(f"{k}={v}" for k, v in planner.items()))
         for name, run_dir in zip(_run_names(args.run_dirs), args.run_dirs, strict=True):
-            run = load_run(run_dir)
+            run = load_run(run_dir, planner)
             if run.dynamics is None:
                 raise AnalysisError(f"{run_dir} is a {run.kind} run; cross-scoring needs a model")
             runs[name] = run

@@ -16,6 +16,7 @@ from PIL import Image
 
 from torchrl_domino.analysis import (
     FIGURES,
+    AnalysisError,
     AnalysisOptions,
     ContextPoints,
     SettingScore,
@@ -362,3 +363,23 @@ def test_cross_scoring_scores_one_set_of_episodes_with_every_runs_model(wandb_ru
     finally:
         for run in runs.values():
             run.close()
+
+
+def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wandb_run, ppo_run):
+    """benchmarks/cross_score.py --planner: the run acts with the trained model under other CEM settings."""
+    from torchrl_domino.analysis.loading import load_run, planner_overrides
+
+    planner = planner_overrides(["population=12", "num_elites=3", "iterations=2"])
+    assert planner == {"population": 12, "num_elites": 3, "iterations": 2}
+    run = load_run(wandb_run, planner)
+    try:
+        acting = run.trainer.planner
+        assert (acting.population, acting.num_elites, acting.iterations) == (12, 3, 2)
+    finally:
+        run.close()
+    with pytest.raises(AnalysisError, match=r"planner key 'populaton' is not in the run's planner; allowed:"):
+        load_run(wandb_run, {"populaton": 12})
+    with pytest.raises(AnalysisError, match="is a PPO run; planner overrides need a model-based run"):
+        load_run(ppo_run, {"population": 12})
+    with pytest.raises(AnalysisError, match=r"planner override 'population' is not KEY=VALUE"):
+        planner_overrides(["population"])

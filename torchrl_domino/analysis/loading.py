@@ -174,11 +174,44 @@ def _unwrap(error: BaseException) -> BaseException:
     return error
 
 
-def load_run(run_dir: str | Path) -> LoadedRun:
+def planner_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["population=1000", "iterations=10"]`` as ``{"population": 1000, "iterations": 10}`` (values
+    parsed as OmegaConf parses a dotlist). Raises :class:`AnalysisError` naming a bad item."""
+    parsed = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise AnalysisError(f"planner override {item!r} is not KEY=VALUE (e.g. population=1000)")
+        parsed[key.strip()] = OmegaConf.from_dotlist([f"value={value}"])["value"]
+    return parsed
+
+
+def _apply_planner(build_cfg: DictConfig, planner: Mapping[str, Any], kind: str, run_dir: str | Path) -> None:
+    # Only the planner's keys: they change how a trained model is used and hold no weights, so the
+    # checkpoint still fits; any other key (the model's sizes) would not.
+    if not planner:
+        return
+    if kind != "model_based":
+        raise AnalysisError(f"{run_dir} is a {KINDS[kind]} run; planner overrides need a model-based run")
+    saved = build_cfg.planner
+    allowed = [key for key in saved if not key.startswith("_")]
+    for key, value in planner.items():
+        if key not in allowed:
+            raise AnalysisError(
+                f"planner key {key!r} is not in the run's planner; allowed: {', '.join(allowed)}"
+            )
+        saved[key] = value
+
+
+def load_run(run_dir: str | Path, planner: Mapping[str, Any] | None = None) -> LoadedRun:
     """Rebuilds the run in ``run_dir`` from its saved config and loads its last checkpoint.
 
+    ``planner`` replaces keys of the run's saved planner config (``{"population": 1000}``), to act with
+    the trained model under other CEM settings; the run directory is not changed.
+
     Raises :class:`AnalysisError` / :class:`CheckpointError` (one line, naming the path) for a directory
-    that is not a run, has no readable checkpoint, or whose checkpoint does not fit its config.
+    that is not a run, has no readable checkpoint, or whose checkpoint does not fit its config, and for
+    a planner key the run's planner does not have.
     """
     from torchrl_domino.train import build_trainer  # the entry point's builder; imports Hydra's app
 
@@ -196,6 +229,7 @@ def load_run(run_dir: str | Path) -> LoadedRun:
             build_cfg.algo.setdefault(key, False)
     build_cfg.logger = _NO_LOGGER
     build_cfg.progress = False
+    _apply_planner(build_cfg, planner or {}, kind, run_dir)
     try:
         trainer = build_trainer(build_cfg, path, resuming=True)
     except (ValueError, TypeError, KeyError, InstantiationException) as error:

@@ -379,6 +379,10 @@ def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wa
         run.close()
     with pytest.raises(AnalysisError, match=r"planner key 'populaton' is not in the run's planner; allowed:"):
         load_run(wandb_run, {"populaton": 12})
+    with pytest.raises(
+        AnalysisError, match=r"with planner overrides \{'num_elites': 500\}: num_elites=500 must"
+    ):
+        load_run(wandb_run, {"num_elites": 500})  # the planner's own check, through the override
     with pytest.raises(AnalysisError, match="is a PPO run; planner overrides need a model-based run"):
         load_run(ppo_run, {"population": 12})
     with pytest.raises(AnalysisError, match=r"planner override 'population' is not KEY=VALUE"):

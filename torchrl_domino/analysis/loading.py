@@ -233,8 +233,9 @@ def load_run(run_dir: str | Path, planner: Mapping[str, Any] | None = None) -> L
     try:
         trainer = build_trainer(build_cfg, path, resuming=True)
     except (ValueError, TypeError, KeyError, InstantiationException) as error:
+        overridden = f" with planner overrides {dict(planner)}" if planner else ""
         raise AnalysisError(
-            f"cannot rebuild the run in {run_dir} from {CONFIG_FILE}: {_unwrap(error)}"
+            f"cannot rebuild the run in {run_dir} from {CONFIG_FILE}{overridden}: {_unwrap(error)}"
         ) from None
     expected = {"model_based": ModelBasedTrainer, "ppo": PPOTrainer}[kind]
     if not isinstance(trainer, expected):

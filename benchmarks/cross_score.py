@@ -34,7 +34,7 @@ from pathlib import Path
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
 from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run, planner_overrides
 from torchrl_domino.analyze import count_or_all
-from torchrl_domino.machine import machine_header
+from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import CheckpointError
 
 SPLITS = ("train", "test")
@@ -108,6 +108,21 @@ def format_table(rows: Sequence[CrossScore]) -> str:
     return "\n".join(lines)
 
 
+def scores_record(args: argparse.Namespace, planner: dict, machine: dict, rows: Sequence[CrossScore]) -> dict:
+    """What ``--out`` writes: the rows beside everything that made them, so that a saved file says
+    which runs, settings, seed and planner overrides its figures came from, and on which machine."""
+    return {
+        "run_dirs": [str(d) for d in args.run_dirs],
+        "policy": args.policy,
+        "train_settings": args.train_settings,
+        "test_settings": args.test_settings,
+        "seed": args.seed,
+        "planner": planner,
+        "machine": machine,
+        "rows": [asdict(r) for r in rows],
+    }
+
+
 def _run_names(run_dirs: Sequence[str]) -> list[str]:
     """Each run's directory name, or its position where two share one."""
     names = [Path(d).name for d in run_dirs]
@@ -128,10 +143,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         metavar="KEY=VALUE",
         help="replace a key of every run's planner config (repeatable), e.g. population=1000",
     )
-    parser.add_argument("--out", type=Path, default=None, help="also write the rows as JSON here")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="also write the rows, with what made them, as JSON here"
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    print(machine_header())
+    machine = machine_info()
+    print(machine_header(machine))
     runs = {}
     try:
         planner = planner_overrides(args.planner)
@@ -152,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             run.close()
     print(format_table(rows))
     if args.out is not None:
-        args.out.write_text(json.dumps([asdict(r) for r in rows], indent=1))
+        args.out.write_text(json.dumps(scores_record(args, planner, machine, rows), indent=1))
         print(f"rows: {args.out}")
 
 

@@ -365,6 +365,46 @@ def test_cross_scoring_scores_one_set_of_episodes_with_every_runs_model(wandb_ru
             run.close()
 
 
+def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path):
+    """benchmarks/cross_score.py --out: the JSON holds the rows beside the runs, settings, seed,
+    planner overrides and machine that made them, so a saved file can be traced to its command."""
+    from cross_score import main
+
+    out = tmp_path / "scores.json"
+    main(
+        [
+            str(none_run),
+            "--policy",
+            "random",
+            "--train-settings",
+            "1",
+            "--test-settings",
+            "1",
+            "--seed",
+            "3",
+            "--planner",
+            "population=12",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
+    record = json.loads(out.read_text())
+    assert {k: record[k] for k in ("run_dirs", "policy", "train_settings", "test_settings", "seed")} == {
+        "run_dirs": [str(none_run)],
+        "policy": "random",
+        "train_settings": 1,
+        "test_settings": 1,
+        "seed": 3,
+    }
+    assert record["planner"] == {"population": 12}
+    assert record["machine"]["cpu_capability"]
+    assert {(r["model_of"], r["split"], r["settings"]) for r in record["rows"]} == {
+        ("none", "train", 1),
+        ("none", "test", 1),
+    }
+
+
 def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wandb_run, ppo_run):
     """benchmarks/cross_score.py --planner: the run acts with the trained model under other CEM settings."""
     from torchrl_domino.analysis.loading import load_run, planner_overrides

@@ -32,7 +32,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
-from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, load_run, planner_overrides
+from torchrl_domino.analysis.loading import (
+    POLICIES,
+    AnalysisError,
+    LoadedRun,
+    load_run,
+    planner_overrides,
+    run_names,
+)
 from torchrl_domino.analyze import count_or_all
 from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import CheckpointError
@@ -123,12 +130,6 @@ def scores_record(args: argparse.Namespace, planner: dict, machine: dict, rows: 
     }
 
 
-def _run_names(run_dirs: Sequence[str]) -> list[str]:
-    """Each run's directory name, or its position where two share one."""
-    names = [Path(d).name for d in run_dirs]
-    return names if len(set(names)) == len(names) else [f"run{i}:{n}" for i, n in enumerate(names)]
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run_dirs", nargs="+", help="model-based run directories (one env)")
@@ -155,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         planner = planner_overrides(args.planner)
         if planner:
             print("planner overrides: " + ", ".join(f"{k}={v}" for k, v in planner.items()))
-        for name, run_dir in zip(_run_names(args.run_dirs), args.run_dirs, strict=True):
+        for name, run_dir in zip(run_names(args.run_dirs), args.run_dirs, strict=True):
             run = load_run(run_dir, planner)
             if run.dynamics is None:
                 raise AnalysisError(f"{run_dir} is a {run.kind} run; cross-scoring needs a model")

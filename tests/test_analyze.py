@@ -371,24 +371,8 @@ def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path):
     from cross_score import main
 
     out = tmp_path / "scores.json"
-    main(
-        [
-            str(none_run),
-            "--policy",
-            "random",
-            "--train-settings",
-            "1",
-            "--test-settings",
-            "1",
-            "--seed",
-            "3",
-            "--planner",
-            "population=12",
-            "--no-progress",
-            "--out",
-            str(out),
-        ]
-    )
+    flags = "--policy random --train-settings 1 --test-settings 1 --seed 3 --planner population=12"
+    main([str(none_run), *flags.split(), "--no-progress", "--out", str(out)])
     record = json.loads(out.read_text())
     assert {k: record[k] for k in ("run_dirs", "policy", "train_settings", "test_settings", "seed")} == {
         "run_dirs": [str(none_run)],
@@ -427,3 +411,76 @@ def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wa
         load_run(ppo_run, {"population": 12})
     with pytest.raises(AnalysisError, match=r"planner override 'population' is not KEY=VALUE"):
         planner_overrides(["population"])
+
+
+@pytest.fixture(scope="module")
+def cheetah_run(tmp_path_factory, run_train) -> Path:
+    """DOMINO on HalfCheetah-m-d (a MuJoCo env whose simulator restores from an observation), CSV only."""
+    run_dir = tmp_path_factory.mktemp("analyze") / "cheetah"
+    run_train(*SMOKE, "env=halfcheetah_m_d", "logger=csv", f"hydra.run.dir={run_dir}", timeout=600)
+    return run_dir
+
+
+def test_plan_ranking_replays_the_executed_plan_in_the_restored_simulator(cheetah_run, wandb_run):
+    """analysis.plan_ranking: the simulator restored to an episode's state replays the actions the planner
+    took there with the episode's own rewards, so the real returns the model's ranking is held to are
+    the env's; the CEM plan comes first, and the summary's rank correlations and regrets are in range."""
+    from torchrl_domino.analysis.collecting import choose_settings, collect_episodes
+    from torchrl_domino.analysis.loading import load_run
+    from torchrl_domino.analysis.plan_ranking import PlanCandidates, rank_plans, summarize
+
+    run = load_run(cheetah_run)
+    try:
+        episodes = collect_episodes(
+            run, choose_settings(run.info.confounder_space, 1, 1), 1, policy="run", progress=False
+        )
+        candidates = PlanCandidates(noise_stds=(0.3,), per_noise=3, num_random=2)
+        rows = rank_plans(run, episodes, 2, (1, 3, 5), candidates, progress=False)
+    finally:
+        run.close()
+    assert len(rows) == 4 and {r.split for r in rows} == {"train", "test"}
+    rewards = episodes.rollout["next", "reward"].squeeze(-1)
+    for row in rows:
+        assert row.kinds == ("cem", "executed", "noise0.3", "noise0.3", "noise0.3", "random", "random")
+        assert row.predicted.shape == row.real.shape == (3, 7)
+        assert row.restore_error < 1e-4
+        b = episodes.splits.index(row.split)
+        recorded = [float(rewards[b, row.step : row.step + h].sum()) for h in row.horizons]
+        assert np.allclose(row.real[:, 1], recorded, atol=1e-3)  # "executed", replayed
+    for summary in summarize(rows):
+        assert -1.0 <= summary.spearman <= 1.0 and summary.regret >= 0.0
+        assert summary.best_real >= summary.cem_real
+    with pytest.raises(AnalysisError, match="restores the simulator from an observation"):
+        pendulum = load_run(wandb_run)
+        try:
+            episodes = collect_episodes(
+                pendulum,
+                {"train": choose_settings(pendulum.info.confounder_space, 1, 1)["train"]},
+                1,
+                progress=False,
+            )
+            rank_plans(pendulum, episodes, 1, (1,), progress=False)
+        finally:
+            pendulum.close()
+
+
+def test_plan_ranking_script_writes_its_arguments_and_every_states_returns(cheetah_run, tmp_path):
+    """benchmarks/plan_ranking.py --out: the summaries per split and horizon, each state's returns, and
+    the arguments and machine that made them."""
+    from plan_ranking import main
+
+    out = tmp_path / "ranking.json"
+    flags = (
+        "--train-settings 1 --test-settings 1 --states-per-episode 1 --horizons 2 5 --planner population=12"
+    )
+    main([str(cheetah_run), *flags.split(), "--no-progress", "--out", str(out)])
+    record = json.loads(out.read_text())
+    assert record["planner"] == {"population": 12} and record["args"]["horizons"] == [2, 5]
+    [(name, summaries)] = record["summaries"].items()
+    assert [(s["split"], s["horizon"]) for s in summaries] == [
+        ("train", 2),
+        ("train", 5),
+        ("test", 2),
+        ("test", 5),
+    ]
+    assert len(record["states"][name]) == 2 and len(record["states"][name][0]["real"]) == 2

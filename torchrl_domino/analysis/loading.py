@@ -264,3 +264,9 @@ def load_run(run_dir: str | Path, planner: Mapping[str, Any] | None = None) -> L
             module.eval()
     history = list(state["counters"].get("history", []))
     return LoadedRun(path, cfg, kind, method, trainer, encoder, dynamics, history, step_key)
+
+
+def run_names(run_dirs: Sequence[str | Path]) -> list[str]:
+    """A table's name of each run: its directory's name, or ``run<i>:<name>`` where two share one."""
+    names = [Path(d).name for d in run_dirs]
+    return names if len(set(names)) == len(names) else [f"run{i}:{n}" for i, n in enumerate(names)]

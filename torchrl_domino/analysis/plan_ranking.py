@@ -18,7 +18,8 @@ measures that ranking directly, at states the run's own planner visits:
 
 Restoring ``s_t`` from the observation needs an env whose observation is its simulator state less the
 root's x (and y) position, which no reward here reads: HalfCheetah, Ant and the other unclipped
-locomotion envs. :func:`restore_error` measures the restore on the episode's own next step.
+locomotion envs (Hopper clips its observed velocities, so its restore is inexact).
+:attr:`StateRanking.restore_error` measures the restore on the episode's own next step.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
+from scipy.stats import spearmanr
 from tensordict import TensorDictBase
 from torch import Tensor
 from tqdm.auto import tqdm
@@ -105,14 +107,6 @@ class SimulatorRestore:
 
     def close(self) -> None:
         self.env.close()
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman's rank correlation of two ``[K]`` vectors (ties broken by order; NaN if one is constant)."""
-    ranks_a, ranks_b = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
-    if ranks_a.std() == 0 or ranks_b.std() == 0:
-        return float("nan")
-    return float(np.corrcoef(ranks_a, ranks_b)[0, 1])
 
 
 @dataclass(frozen=True)
@@ -265,7 +259,7 @@ def summarize(rows: Sequence[StateRanking]) -> list[RankingSummary]:
     for split in dict.fromkeys(r.split for r in rows):
         chosen = [r for r in rows if r.split == split]
         for i, h in enumerate(chosen[0].horizons):
-            correlations = [spearman(r.predicted[i], r.real[i]) for r in chosen]
+            correlations = [spearmanr(r.predicted[i], r.real[i]).statistic for r in chosen]
             regrets = [r.real[i].max() - r.real[i][r.predicted[i].argmax()] for r in chosen]
             optimism = [r.predicted[i][0] - r.real[i][0] for r in chosen]  # candidate 0 is the CEM plan
             summaries.append(

@@ -7,7 +7,9 @@ simulator restored to the same state (:mod:`torchrl_domino.analysis.plan_ranking
 horizon prefix: the mean Spearman correlation of predicted and real returns over the candidates, the
 regret of the model's pick (best real return less the real return of the model's best), the CEM plan's
 optimism (predicted less real return) and real return, and the best candidate's real return. A second
-table gives each kind of candidate's mean predicted and real return at the longest horizon.
+table gives each kind of candidate's mean predicted and real return at the longest horizon, a third
+the executed plan's overestimate there (± its standard error over the states); ``cross_run.py
+overestimate`` correlates that with the runs' returns.
 
     python benchmarks/plan_ranking.py <run_dir> <run_dir> ...          # 2 + 2 settings, 4 states each
     python benchmarks/plan_ranking.py <run_dir> --train-settings 4 --test-settings 4 --horizons 5 10 30
@@ -33,6 +35,7 @@ from torchrl_domino.analysis.plan_ranking import (
     PlanCandidates,
     RankingSummary,
     StateRanking,
+    executed_overestimate,
     rank_plans,
     summarize,
 )
@@ -67,6 +70,19 @@ def kind_table(rankings: dict[str, list[StateRanking]]) -> str:
                 predicted = np.mean([r.predicted[-1][columns].mean() for r in chosen])
                 real = np.mean([r.real[-1][columns].mean() for r in chosen])
                 lines.append(f"| {name} | {split} | {kind} | {predicted:.2f} | {real:.2f} |")
+    return "\n".join(lines)
+
+
+def overestimate_table(rankings: dict[str, list[StateRanking]]) -> str:
+    """The executed plan's mean predicted and real return and the overestimate (± its standard error
+    over the states) at the longest horizon, per run and split."""
+    lines = ["| run | split | horizon | predicted | real | overestimate |", "|---|---|---|---|---|---|"]
+    for name, rows in rankings.items():
+        for o in executed_overestimate(rows, max(rows[0].horizons)):
+            lines.append(
+                f"| {name} | {o.split} | {o.horizon} | {o.predicted:.1f} | {o.real:.1f} "
+                f"| {o.overestimate:+.1f} ± {o.standard_error:.1f} |"
+            )
     return "\n".join(lines)
 
 
@@ -115,6 +131,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(summary_table(summaries))
     print()
     print(kind_table(rankings))
+    print()
+    print(overestimate_table(rankings))
     worst = max(s.restore_error for rows in summaries.values() for s in rows)
     print(f"largest restore error on a recorded next observation: {worst:.2e}")
     if args.out is not None:

@@ -387,6 +387,12 @@ def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path):
         ("none", "train", 1),
         ("none", "test", 1),
     }
+    # benchmarks/cross_run.py shares reads the file back, naming each model's method from its run's
+    # summary; one method is no margin, which it says in a line.
+    from cross_run import main as cross_run
+
+    with pytest.raises(SystemExit, match=r"no 'oracle' model among the rows' methods \(none\)"):
+        cross_run(["shares", str(out)])
 
 
 def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wandb_run, ppo_run):
@@ -484,3 +490,14 @@ def test_plan_ranking_script_writes_its_arguments_and_every_states_returns(cheet
         ("test", 5),
     ]
     assert len(record["states"][name]) == 2 and len(record["states"][name][0]["real"]) == 2
+    # benchmarks/cross_run.py overestimate: the executed plan's predicted less real return at the
+    # longest horizon, beside the run's last evaluation in its summary.
+    from torchrl_domino.analysis.cross_run import overestimate_points
+
+    points = overestimate_points(record, horizon=5)
+    summary = json.loads((cheetah_run / "results.json").read_text())["history"][-1]["scalars"]
+    for point, state in zip(points, record["states"][name], strict=True):
+        column = state["kinds"].index("executed")
+        assert point.split == state["split"] and point.method == "domino"
+        assert point.overestimate == pytest.approx(state["predicted"][1][column] - state["real"][1][column])
+        assert point.last_return == pytest.approx(summary[f"eval/{point.split}/return"])

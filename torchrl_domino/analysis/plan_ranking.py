@@ -276,3 +276,62 @@ def summarize(rows: Sequence[StateRanking]) -> list[RankingSummary]:
                 )
             )
     return summaries
+
+
+@dataclass(frozen=True)
+class PlanOverestimate:
+    """How much the model overrates the plan its planner really carried out (the ``executed``
+    candidate), over a split's states at one horizon: its mean predicted and real return, their
+    difference and that difference's standard error over the states."""
+
+    split: str
+    horizon: int
+    states: int
+    predicted: float
+    real: float
+    overestimate: float
+    standard_error: float
+
+
+def executed_overestimate(rows: Sequence[StateRanking], horizon: int) -> list[PlanOverestimate]:
+    """One :class:`PlanOverestimate` per split of ``rows`` at ``horizon`` (one of the rows' horizons).
+
+    The executed plan is the one a warm-started CEM settled on over many calls, so the longest search of
+    any candidate: a model that the search exploits overrates it most."""
+    overestimates = []
+    for split in dict.fromkeys(r.split for r in rows):
+        chosen = [r for r in rows if r.split == split]
+        if horizon not in chosen[0].horizons:
+            raise AnalysisError(f"horizon {horizon} was not ranked; the rows have {chosen[0].horizons}")
+        prefix, column = chosen[0].horizons.index(horizon), chosen[0].kinds.index("executed")
+        predicted = np.array([r.predicted[prefix][column] for r in chosen])
+        real = np.array([r.real[prefix][column] for r in chosen])
+        gap = predicted - real
+        overestimates.append(
+            PlanOverestimate(
+                split=split,
+                horizon=horizon,
+                states=len(chosen),
+                predicted=float(predicted.mean()),
+                real=float(real.mean()),
+                overestimate=float(gap.mean()),
+                standard_error=float(gap.std(ddof=1) / np.sqrt(len(gap))) if len(gap) > 1 else float("nan"),
+            )
+        )
+    return overestimates
+
+
+def rankings_from_record(states: Sequence[dict]) -> list[StateRanking]:
+    """The :class:`StateRanking` rows of one run as ``benchmarks/plan_ranking.py --out`` saved them."""
+    return [
+        StateRanking(
+            **{
+                **state,
+                "horizons": tuple(state["horizons"]),
+                "kinds": tuple(state["kinds"]),
+                "predicted": np.asarray(state["predicted"]),
+                "real": np.asarray(state["real"]),
+            }
+        )
+        for state in states
+    ]

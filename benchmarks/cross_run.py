@@ -94,7 +94,8 @@ def _shares(args: argparse.Namespace) -> None:
         for split in SPLITS
         for metric in ERROR_METRICS
     }
-    print(f"{record['policy']} episodes, {record['train_settings']} + {record['test_settings']} settings")
+    settings = [record[f"{split}_settings"] or "all" for split in SPLITS]  # None: all of the split's
+    print(f"{record['policy']} episodes, {settings[0]} train and {settings[1]} test settings")
     print(shares_table(shares_by))
     print()
     print(pairs_table(shares_by))

@@ -185,6 +185,8 @@ class ModelBasedConfig(EncoderUpdateConfig, Instantiable):
     iterations: int
     trajectories_per_iteration: int
     compute_dtype: str | None
+    dynamics_weight_decays: list[float]
+    encoder_weight_decays: list[float]
     eval_train_settings: int | None
     eval_test_settings: int | None
     interim_eval_train_settings: int | None

@@ -4,6 +4,7 @@ encoder pre-training of the model-free recipe."""
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -12,6 +13,7 @@ from torch import Tensor
 
 from torchrl_domino.compute_dtype import ComputeDtype, module_device, resolve_compute_dtype
 from torchrl_domino.objectives import ContextModel
+from torchrl_domino.training.weight_decay import check_weight_decays, layer_decay_groups
 
 
 class NonFiniteLossError(RuntimeError):
@@ -47,6 +49,10 @@ class ContextModelUpdater:
             (:mod:`torchrl_domino.compute_dtype`). The parameters, the optimizer state and the losses'
             math (the InfoNCE critics, the Gaussian NLL) stay in float32. ``None`` or ``"float32"``:
             the model's float32. The choice and its reason are :attr:`compute_choice`.
+        dynamics_weight_decays, encoder_weight_decays: per-layer L2 coefficients on the weights of the
+            dynamics' and the context encoder's linear layers, input layer first, the last one for the
+            remaining layers (:mod:`~torchrl_domino.training.weight_decay`; the official code's
+            ``weight_decays`` and ``context_weight_decays``). Empty: no decay (the appendix's text).
     """
 
     def __init__(
@@ -54,7 +60,11 @@ class ContextModelUpdater:
         model: ContextModel,
         lr: float,
         compute_dtype: ComputeDtype | torch.dtype | str | None = None,
+        dynamics_weight_decays: Sequence[float] = (),
+        encoder_weight_decays: Sequence[float] = (),
     ) -> None:
+        check_weight_decays("dynamics_weight_decays", dynamics_weight_decays)
+        check_weight_decays("encoder_weight_decays", encoder_weight_decays)
         self.model = model
         self.compute_choice = resolve_compute_dtype(compute_dtype, module_device(model.dynamics))
         infonce = model.loss.infonce_loss
@@ -65,11 +75,16 @@ class ContextModelUpdater:
             None if infonce is None else infonce.cross_critic,  # CLUB's critic, on its own loss
             None if relation is None else relation.relational_head,  # RIA's r, on the relation loss
         )
-        encoder_params = [p for module in encoder_modules if module is not None for p in module.parameters()]
+        # the official code decays the context encoder's layers only, not the trajectory encoder's
+        encoder_groups = layer_decay_groups(encoder_modules, model.context_encoder, encoder_weight_decays)
         self.encoder_optimizer = (
-            torch.optim.Adam(encoder_params, lr=lr, fused=True) if encoder_params else None
+            torch.optim.Adam(encoder_groups, lr=lr, fused=True)
+            if any(group["params"] for group in encoder_groups)
+            else None
         )
-        self.dynamics_optimizer = torch.optim.Adam(model.dynamics.parameters(), lr=lr, fused=True)
+        self.dynamics_optimizer = torch.optim.Adam(
+            layer_decay_groups([model.dynamics], model.dynamics, dynamics_weight_decays), lr=lr, fused=True
+        )
         self._context_params = (
             [] if model.context_encoder is None else list(model.context_encoder.parameters())
         )

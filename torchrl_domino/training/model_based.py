@@ -78,6 +78,9 @@ class ModelBasedTrainer(Trainer):
         compute_dtype: the update's autocast dtype (``"bfloat16"``: about twice the speed on CPUs
             with bf16 matmuls, float32 parameters and losses; ``None``: float32). See
             :class:`~torchrl_domino.training.ContextModelUpdater`.
+        dynamics_weight_decays, encoder_weight_decays: per-layer L2 on the dynamics' and the context
+            encoder's weights (empty: none, the appendix's text; ``budget=official``: the official
+            code's, :class:`~torchrl_domino.training.ContextModelUpdater`).
         num_negatives, future_len: K − 1 (15) and H_future (5) of the batches.
         episodes_per_setting: consecutive episodes of each drawn setting in an iteration's collection,
             drawn without replacement (:func:`~torchrl_domino.transforms.draw_schedule`): an iteration
@@ -115,6 +118,8 @@ class ModelBasedTrainer(Trainer):
         batch_size: int = 128,
         lr: float = 1e-4,
         compute_dtype: str | None = None,
+        dynamics_weight_decays: tuple[float, ...] | list[float] = (),
+        encoder_weight_decays: tuple[float, ...] | list[float] = (),
         num_negatives: int = 15,
         future_len: int = 5,
         episodes_per_setting: int = 1,
@@ -174,7 +179,9 @@ class ModelBasedTrainer(Trainer):
             min_history=min_history,
             draw_negatives=context_model.loss.reads_sampled_negatives,
         )
-        self.updater = ContextModelUpdater(context_model, lr, compute_dtype)
+        self.updater = ContextModelUpdater(
+            context_model, lr, compute_dtype, dynamics_weight_decays, encoder_weight_decays
+        )
         self._collection: IterationCollector | None = None  # built at the first collection
 
     @classmethod

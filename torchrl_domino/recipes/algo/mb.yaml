@@ -12,6 +12,8 @@ epochs: 50                 # passes over the replay buffer per iteration
 batch_size: 128
 lr: 1.0e-4
 compute_dtype: null        # "bfloat16": the update under autocast, ~2x faster on bf16 CPUs (docs/performance.md)
+dynamics_weight_decays: [] # per-layer L2 on the dynamics' weights, input layer first, the last for the rest
+encoder_weight_decays: []  # the same on the context encoder's; [] none (the appendix), budget=official: the code's
 num_negatives: 15          # K - 1 negatives of each InfoNCE term
 future_len: 5              # H_future: steps of the prediction loss
 episodes_per_setting: 2    # episodes per drawn setting (drawn without replacement): same-setting positives

@@ -48,7 +48,8 @@ def test_adam_with_the_groups_steps_as_adam_on_the_loss_plus_the_official_l2():
         with_groups.step()
         plain.zero_grad()
         l2 = sum(
-            decays[min(i, len(decays) - 1)] * 0.5 * (w**2).sum() for i, w in enumerate(linear_weights(reference))
+            decays[min(i, len(decays) - 1)] * 0.5 * (w**2).sum()
+            for i, w in enumerate(linear_weights(reference))
         )  # tf.nn.l2_loss(W) = ½‖W‖², times the layer's coefficient (the official create_dense_layer)
         (task_loss(reference) + l2).backward()
         plain.step()

@@ -38,7 +38,9 @@ def linear_weights(module: nn.Module) -> list[nn.Parameter]:
         for name, template in ensemble.module.named_parameters():
             stacked[id(template)] = ensemble.params_td.get(tuple(name.split(".")))
     return [
-        stacked.get(id(layer.weight), layer.weight) for layer in module.modules() if isinstance(layer, nn.Linear)
+        stacked.get(id(layer.weight), layer.weight)
+        for layer in module.modules()
+        if isinstance(layer, nn.Linear)
     ]
 
 

@@ -18,7 +18,7 @@ from torchrl_domino import keys
 from torchrl_domino.train import build_trainer, main
 from torchrl_domino.training import DominoEnvFactory, NonFiniteLossError, RunLogger, checkpoint_path
 from torchrl_domino.training.collection import IterationCollector
-from torchrl_domino.training.config_checks import compose_config, group_options
+from torchrl_domino.training.config_checks import ConfigError, compose_config, group_options
 from torchrl_domino.training.logged_history import log_pending
 
 
@@ -113,6 +113,18 @@ def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
         (["env.env_id=domino_envs/Walker-v0", "logger=none"], "unknown env id 'domino_envs/Walker-v0'"),
         (["env.episode_len=12", "logger=none"], "env.episode_len=12 is too short for one training window"),
         (["algo.collect_chunk=15", "logger=none"], "algo.collect_chunk=15 must divide env.episode_len=200"),
+        (
+            ["budget=smoke", "algo.eval_episode_len=21"],
+            "algo.eval_episode_len=21 is longer than env.episode_len=20",
+        ),
+        (
+            ["recipe=ppo_domino", "budget=official"],
+            "budget=official has no sizes for algo=ppo; choose one of",
+        ),
+        (
+            ["budget=smoke", "algo.dynamics_weight_decays=[-1]"],
+            "dynamics_weight_decays=[-1.0] is not allowed",
+        ),
         (
             ["algo.interim_eval_test_settings=0", "logger=none"],
             "algo.interim_eval_test_settings=0 must be a positive int",
@@ -262,12 +274,19 @@ def test_every_recipe_and_every_env_compose():
 @pytest.mark.parametrize("algo", ["mb", "ppo"])
 @pytest.mark.parametrize("budget", group_options("budget"))
 def test_every_budget_exists_for_both_algos_and_is_in_the_docs(algo, budget):
+    recipes_doc = (Path(__file__).resolve().parents[1] / "docs" / "recipes.md").read_text()
+    assert f"| `{budget}` |" in recipes_doc
+    assert f"mb_{budget}" in group_options("algo_budget")  # every budget is a model-based one
+    if f"{algo}_{budget}" not in group_options("algo_budget"):  # model-based only: official, its cells
+        with pytest.raises(
+            ConfigError, match=rf"^budget={budget} has no sizes for algo={algo}; choose one of "
+        ):
+            compose_config([f"recipe={algo}_domino", f"budget={budget}", "logger=none"])
+        return
     cfg = compose_config([f"recipe={algo}_domino", f"budget={budget}", "logger=none"])
     assert cfg.budget == budget
     if (algo, budget) == ("mb", "medium"):
         assert (cfg.algo.iterations, cfg.algo.trajectories_per_iteration, cfg.planner.horizon) == (5, 6, 20)
-    recipes_doc = (Path(__file__).resolve().parents[1] / "docs" / "recipes.md").read_text()
-    assert f"| `{budget}` |" in recipes_doc
 
 
 def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(tmp_path):

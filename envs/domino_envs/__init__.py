@@ -12,6 +12,11 @@ only (never torch), so any RL library can use it::
     obs, info = env.reset(seed=0)                  # the setting takes effect at this reset
     r = env.unwrapped.reward_fn(obs_batch, action_batch, next_obs_batch)  # numpy or torch
 
+The MuJoCo envs take ``mass_scales="body_mass"`` (``mass`` then scales ``body_mass`` only, as the official
+DOMINO code does; the default ``"mass_and_inertia"`` scales the inertia too: ``mujoco_confounded.py``)::
+
+    env = gym.make("domino_envs/HalfCheetah-m-d-v0", mass_scales="body_mass")
+
 Any other gymnasium MuJoCo env gets the same confounders (``any_mujoco.py``)::
 
     env = domino_envs.make_confounded("Walker2d-v5", train={"mass": (0.75, 1.0, 1.25)})
@@ -42,6 +47,7 @@ __all__ = [
     "EnvSpec",
     "Setting",
     "check_env_id",
+    "is_mujoco_env",
     "make_confounded",
     "register_confounded",
 ]
@@ -88,6 +94,21 @@ def check_env_id(env_id: str) -> str:
             "domino_envs.register_confounded"
         )
     return env_id
+
+
+def is_mujoco_env(env_id: str) -> bool:
+    """Whether the domino env ``env_id`` (as :func:`check_env_id` accepts it) is a MuJoCo env: one whose
+    ``mass`` scales ``body_mass`` and which takes ``mass_scales`` (``mujoco_confounded.py``). Pendulum
+    and CartPole are not. Imports mujoco."""
+    from gymnasium.envs.registration import load_env_creator
+
+    from domino_envs.any_mujoco import is_registered_confounded
+    from domino_envs.mujoco_confounded import MujocoScaling
+
+    if is_registered_confounded(check_env_id(env_id)):
+        return True
+    creator = load_env_creator(gym.spec(env_id).entry_point)
+    return isinstance(creator, type) and issubclass(creator, MujocoScaling)
 
 
 # make_confounded and register_confounded load on first use: they import mujoco, which the eight ids and

@@ -2,10 +2,10 @@
 
 ``make_confounded("Walker2d-v5")`` returns gymnasium's Walker2d with the confounder API of the eight envs
 on its ``unwrapped`` (``confounder_space``, ``confounders``, ``set_confounders``, ``reset(options=
-{"confounders": ...})``) and their physics: ``mass`` scales every body's mass and inertia, ``damping``
-every dof's damping, from the nominal arrays, then ``mj_setConst`` (``MujocoScaling`` in
-``mujoco_confounded.py``: one implementation for all of them). Observation, action, reward and
-termination are gymnasium's own, unchanged.
+{"confounders": ...})``) and their physics: ``mass`` scales every body's mass and inertia (its mass
+only with ``mass_scales="body_mass"``), ``damping`` every dof's damping, from the nominal arrays, then
+``mj_setConst`` (``MujocoScaling`` in ``mujoco_confounded.py``: one implementation for all of them).
+Observation, action, reward and termination are gymnasium's own, unchanged.
 
 **No ``reward_fn`` unless you pass one.** A model-based planner needs the reward as an exact function of
 ``(obs, action, next_obs)``. The eight envs define theirs so that it holds; a generic env's reward
@@ -32,7 +32,7 @@ from gymnasium.envs.registration import EnvSpec, parse_env_id
 from domino_envs.any_mujoco_space import CONFOUNDER_NAMES, confounder_space
 from domino_envs.confounders import Confounder, ConfounderSpace
 from domino_envs.gymnasium_mujoco import mujoco_env_class
-from domino_envs.mujoco_confounded import MujocoScaling
+from domino_envs.mujoco_confounded import MujocoScaling, check_mass_scales
 
 RewardFn = Callable[[Any, Any, Any], Any]
 DoneFn = Callable[[Any], Any]
@@ -132,6 +132,8 @@ def confounded_spec(
         isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) or max_episode_steps < 1
     ):
         raise ValueError(f"max_episode_steps={max_episode_steps!r} must be a positive int or None")
+    if "mass_scales" in kwargs:
+        check_mass_scales(kwargs["mass_scales"])
     env_kwargs: dict[str, Any] = {
         **base_spec.kwargs,
         **kwargs,
@@ -188,8 +190,10 @@ def make_confounded(
             -> [...]``, for a model-based planner. ``None`` (the default): the env has no ``reward_fn``,
             because a generic env's reward is generally not a function of its observations.
         done_fn: its exact termination, batched: ``next_obs [..., o] -> [...]`` bool (``None``: none).
-        **make_kwargs: passed to ``gymnasium.make`` (``max_episode_steps``, ``render_mode``, and the
-            gymnasium env's own arguments, e.g. ``terminate_when_unhealthy=False``).
+        **make_kwargs: passed to ``gymnasium.make`` (``max_episode_steps``, ``render_mode``,
+            ``mass_scales``: ``"mass_and_inertia"`` (the default) or ``"body_mass"``, see
+            ``mujoco_confounded.py``, and the gymnasium env's own arguments, e.g.
+            ``terminate_when_unhealthy=False``).
 
     Returns:
         The env, wrapped as ``gymnasium.make`` wraps it (``TimeLimit`` at the gymnasium env's episode
@@ -197,7 +201,8 @@ def make_confounded(
 
     Raises:
         ValueError: before any env is built, for an id that is not a MuJoCo env, an unknown confounder
-            name, an empty or invalid value set, or a ``reward_fn`` / ``done_fn`` that is not callable.
+            name, an empty or invalid value set, a ``reward_fn`` / ``done_fn`` that is not callable, or a
+            ``mass_scales`` other than the two above.
     """
     spec = confounded_spec(None, env_id, train, test, reward_fn=reward_fn, done_fn=done_fn)
     return gym.make(spec, **make_kwargs)
@@ -225,7 +230,7 @@ def register_confounded(
             for ``env_id = "<Name>-v<N>"`` (``Walker2d-v5`` -> ``domino_envs/Walker2d-m-d-v5``).
         env_id, train, test, reward_fn, done_fn: as for :func:`make_confounded`.
         max_episode_steps: the episode length (default: the gymnasium env's).
-        **kwargs: arguments of the gymnasium env, stored in the spec.
+        **kwargs: arguments of the gymnasium env (and ``mass_scales``), stored in the spec.
 
     Registering an id again with the same arguments does nothing; with other arguments it replaces the
     earlier registration (as ``gymnasium.register`` does). An id that gymnasium already holds for

@@ -13,6 +13,16 @@ follow the new masses. ``mj_setConst`` overwrites ``qpos`` with ``qpos0``, so it
 gymnasium's state reset. :class:`MujocoScaling` holds these rules, once, for any ``MujocoEnv``: the
 eight envs and ``domino_envs.make_confounded`` share it.
 
+What ``mass`` scales is the constructor's ``mass_scales`` (``gymnasium.make(id, mass_scales=...)``):
+
+* ``"mass_and_inertia"`` (the default): ``body_mass`` and ``body_inertia``, as above;
+* ``"body_mass"``: ``body_mass`` only; ``body_inertia`` stays nominal. This is the official DOMINO
+  code's rule (YaoMarkMu/DOMINO_MB-MetaRL, ``domino/envs/half_cheetah_env.py``: ``change_env`` sets
+  ``self.model.body_mass[:]`` to the original masses × ``mass_scale`` and leaves the inertia);
+  ``mj_setConst`` still runs.
+
+Any other value raises a one-line ``ValueError`` at construction, before the model is built.
+
 The rewards are the locomotion rewards of the T-MCL / CaDM line (see ``LocomotionReward``): a function of
 ``(obs, action, next_obs)`` only, so a model-based planner can score imagined transitions with exactly
 the env's reward.
@@ -33,6 +43,21 @@ from domino_envs.confounders import ConfounderSpace, Setting
 from domino_envs.mujoco_model import load_model
 
 NO_CRIPPLE = -1
+
+# What the ``mass`` confounder scales (``MujocoScaling(mass_scales=...)``; the module docstring).
+MASS_AND_INERTIA = "mass_and_inertia"
+BODY_MASS = "body_mass"
+MASS_SCALES = (MASS_AND_INERTIA, BODY_MASS)
+
+
+def check_mass_scales(mass_scales: object) -> str:
+    """Returns ``mass_scales`` if it is one of :data:`MASS_SCALES`, else raises a one-line ``ValueError``."""
+    if not isinstance(mass_scales, str) or mass_scales not in MASS_SCALES:
+        raise ValueError(
+            f"mass_scales={mass_scales!r} is not one of {', '.join(map(repr, MASS_SCALES))}: "
+            f"{MASS_AND_INERTIA!r} scales body_mass and body_inertia, {BODY_MASS!r} body_mass only"
+        )
+    return mass_scales
 
 
 @dataclass(frozen=True)
@@ -83,6 +108,11 @@ class MujocoScaling(Confounded):
 
     Subclasses set ``confounder_space`` (with ``mass`` and ``damping``), ``gym_kwargs`` (arguments to the
     gymnasium env) and, for crippled envs, ``cripple_name`` and ``crippled_actuators``.
+
+    Args:
+        mass_scales: what ``mass`` scales: ``"mass_and_inertia"`` (the default) or ``"body_mass"`` (the
+            official DOMINO code's rule; see the module docstring). Kept as ``self.mass_scales``.
+        **kwargs: the gymnasium env's arguments (over ``gym_kwargs``).
     """
 
     confounder_space: ClassVar[ConfounderSpace]
@@ -90,7 +120,8 @@ class MujocoScaling(Confounded):
     cripple_name: ClassVar[str | None] = None
     crippled_actuators: ClassVar[Mapping[int, tuple[int, ...]]] = {}
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, mass_scales: str = MASS_AND_INERTIA, **kwargs: Any) -> None:
+        self.mass_scales = check_mass_scales(mass_scales)  # before the model is built
         super().__init__(**{**self.gym_kwargs, **kwargs})  # type: ignore[call-arg]
         model = self.model  # type: ignore[attr-defined]
         self._nominal_arrays = {
@@ -114,7 +145,8 @@ class MujocoScaling(Confounded):
         model, data = self.model, self.data  # type: ignore[attr-defined]
         nominal = self._nominal_arrays
         model.body_mass[:] = nominal["body_mass"] * setting["mass"]
-        model.body_inertia[:] = nominal["body_inertia"] * setting["mass"]
+        inertia_scale = setting["mass"] if self.mass_scales == MASS_AND_INERTIA else 1.0
+        model.body_inertia[:] = nominal["body_inertia"] * inertia_scale
         model.dof_damping[:] = nominal["dof_damping"] * setting["damping"]
         model.actuator_gear[:] = nominal["actuator_gear"]
         if self.cripple_name is not None:

@@ -39,6 +39,7 @@ from torchrl_domino import keys
 from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis.collecting import Episodes
 from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
+from torchrl_domino.analysis.simulator import open_loop_returns
 from torchrl_domino.modules import encode_context
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.planners.rollout import model_step, rollout_objective
@@ -88,17 +89,7 @@ class SimulatorRestore:
     def returns(self, obs: np.ndarray, plans: np.ndarray, horizons: Sequence[int]) -> np.ndarray:
         """Real returns of open-loop ``plans [K, T, a]`` from ``obs``, summed to each horizon: ``[len, K]``.
         Reward stops at a termination, as the planner's ``done_fn`` stops it."""
-        cumulative = np.zeros((plans.shape[0], plans.shape[1]))
-        for k, plan in enumerate(plans):
-            self.restore(obs)
-            total = 0.0
-            for t, action in enumerate(plan):
-                _, reward, terminated, _, _ = self.env.step(action)
-                total += reward
-                cumulative[k, t] = total
-                if terminated:
-                    cumulative[k, t:] = total
-                    break
+        cumulative = open_loop_returns(self.env, lambda: self.restore(obs), plans)
         return cumulative[:, [h - 1 for h in horizons]].T
 
     def next_obs(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from torchrl_domino.training.envs import (
     registered_episode_len,
     require_reward_fn,
 )
+from torchrl_domino.training.official_budget import official_episode_len, official_mass_scales
 from torchrl_domino.training.ppo import paper_ppo_frames
 
 RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
@@ -62,6 +63,9 @@ GROUPS = (
 # (algo/ppo.yaml) per env through these resolvers.
 OmegaConf.register_new_resolver("domino_paper_ppo_frames", paper_ppo_frames, replace=True)
 OmegaConf.register_new_resolver("domino_registered_episode_len", registered_episode_len, replace=True)
+# budget=official's per-env episode length (training/official_budget.py: the official code's config.py)
+OmegaConf.register_new_resolver("domino_official_episode_len", official_episode_len, replace=True)
+OmegaConf.register_new_resolver("domino_official_mass_scales", official_mass_scales, replace=True)
 # env/mujoco.yaml's env_id: registers the confounded gymnasium MuJoCo env of env.gym_id, env.train and
 # env.test, and gives its id, so everything that reads ${env.env_id} finds it registered.
 OmegaConf.register_new_resolver("domino_confounded_env_id", confounded_env_id, replace=True)
@@ -101,9 +105,25 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
     try:
         return _compose(overrides)
     except HydraException as error:
+        missing = re.search(r"Could not find 'algo_budget/([^']+)'", str(error))
+        if missing:  # a budget another algo has: the budgets this algo has, in one line
+            raise ConfigError(_budget_not_for_algo(missing.group(1))) from error
         cause = error.__cause__
         refused = isinstance(cause, OmegaConfBaseException) and getattr(cause, "full_key", None)
         raise ConfigError((refused and _schema_message(cause, overrides)) or _one_line(error)) from error
+
+
+def _budget_not_for_algo(algo_budget: str) -> str:
+    """``algo_budget/<algo>_<budget>`` is missing: which budgets ``algo`` has (``budget=official`` and the
+    ablation cells are model-based only)."""
+    algo = next(
+        a for a in sorted(group_options("algo"), key=len, reverse=True) if algo_budget.startswith(f"{a}_")
+    )
+    budget = algo_budget.removeprefix(f"{algo}_")
+    have = sorted(
+        o.removeprefix(f"{algo}_") for o in group_options("algo_budget") if o.startswith(f"{algo}_")
+    )
+    return f"budget={budget} has no sizes for algo={algo}; choose one of {', '.join(have)}"
 
 
 def _one_line(error: Exception) -> str:

@@ -63,6 +63,7 @@ class EnvConfig(Target):
     episode_len: int
     history_len: int
     num_envs: int
+    mass_scales: str  # "mass_and_inertia" or "body_mass" (MuJoCo envs); DominoEnvFactory checks it
 
 
 @dataclass(kw_only=True)
@@ -192,6 +193,7 @@ class ModelBasedConfig(EncoderUpdateConfig, Instantiable):
     interim_eval_train_settings: int | None
     interim_eval_test_settings: int | None
     prediction_horizon: int
+    eval_episode_len: int | None
     collect_chunk: int
 
 

@@ -14,12 +14,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import gymnasium as gym
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, GymWrapper, TransformedEnv
 
 import domino_envs
 from domino_envs import ConfounderSpace
+from domino_envs.mujoco_confounded import MASS_AND_INERTIA, check_mass_scales
 from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
@@ -44,16 +46,18 @@ def make_env(
     split: str = "train",
     settings: Mapping[str, float] | Sequence[Mapping[str, float]] | None = None,
     settings_shard: tuple[int, int] | None = None,
+    gym_kwargs: Mapping[str, Any] | None = None,
 ) -> TransformedEnv:
     """One domino env: random settings of ``split`` per episode, or the fixed ``settings``
-    (``settings_shard``: see :class:`~torchrl_domino.transforms.ConfounderSampler`).
+    (``settings_shard``: see :class:`~torchrl_domino.transforms.ConfounderSampler`). ``gym_kwargs`` go
+    to ``gymnasium.make`` (``{"mass_scales": "body_mass"}`` for a MuJoCo env).
 
     Writes ``observation`` (float32), ``confounders``, ``setting_id``, ``history`` ``[H, 2·o+a]`` and
     ``history_mask`` ``[H]``.
     """
     domino_envs.check_env_id(env_id)
     return TransformedEnv(
-        GymEnv(env_id, max_episode_steps=episode_len),
+        GymEnv(env_id, max_episode_steps=episode_len, **(gym_kwargs or {})),
         _domino_transforms(history_len, split, settings, settings_shard),
     )
 
@@ -65,8 +69,10 @@ def make_vector_env(
     num_envs: int,
     split: str = "train",
     settings: Sequence[Mapping[str, float]] | None = None,
+    gym_kwargs: Mapping[str, Any] | None = None,
 ) -> TransformedEnv:
-    """``num_envs`` copies of :func:`make_env`'s env as one env of ``batch_size == [num_envs]``.
+    """``num_envs`` copies of :func:`make_env`'s env as one env of ``batch_size == [num_envs]``
+    (``gym_kwargs``: as there).
 
     A gymnasium ``SyncVectorEnv`` steps the copies in this process, in ``AutoresetMode.DISABLED`` so
     that TorchRL resets exactly the copies that are done (``"_reset"``), and the transforms act on the
@@ -81,7 +87,7 @@ def make_vector_env(
     """
     domino_envs.check_env_id(env_id)
     check_positive_ints(num_envs=num_envs)
-    make_copy = partial(gym.make, env_id, max_episode_steps=episode_len)
+    make_copy = partial(gym.make, env_id, max_episode_steps=episode_len, **(gym_kwargs or {}))
     vector = gym.vector.SyncVectorEnv(
         [make_copy] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
     )
@@ -134,6 +140,11 @@ class DominoEnvFactory:
             ``domino_envs.make_confounded(gym_id, train, test)``, registered (``recipes/env/mujoco.yaml``).
         train / test: with ``gym_id``, confounder name (``mass``, ``damping``) -> value set (``None``,
             or a name left out: the paper's MuJoCo sets).
+        mass_scales: what a MuJoCo env's ``mass`` scales, passed to every env the factory makes
+            (collection, planning, evaluation): ``"mass_and_inertia"`` (the default: ``body_mass`` and
+            ``body_inertia``) or ``"body_mass"`` (``body_mass`` only, as the official DOMINO code);
+            see ``domino_envs/mujoco_confounded.py``. Pendulum and CartPole, not MuJoCo envs, refuse
+            ``"body_mass"``.
     """
 
     env_id: str | None = None
@@ -143,6 +154,7 @@ class DominoEnvFactory:
     gym_id: str | None = None
     train: Mapping[str, Sequence[float]] | None = None
     test: Mapping[str, Sequence[float]] | None = None
+    mass_scales: str = MASS_AND_INERTIA
 
     def __post_init__(self) -> None:
         if self.gym_id is not None:
@@ -162,6 +174,20 @@ class DominoEnvFactory:
         check_positive_ints(
             "env.", episode_len=self.episode_len, history_len=self.history_len, num_envs=self.num_envs
         )
+        try:
+            check_mass_scales(self.mass_scales)
+        except ValueError as error:
+            raise ValueError(f"env.{error}") from None
+        if self.mass_scales != MASS_AND_INERTIA and not domino_envs.is_mujoco_env(self.env_id):
+            raise ValueError(
+                f"env.mass_scales={self.mass_scales!r} is for the MuJoCo envs (it picks whether mass scales "
+                f"body_inertia too), and {self.env_id} is not one; leave it at {MASS_AND_INERTIA!r}"
+            )
+
+    def gym_kwargs(self) -> dict[str, Any]:
+        """What ``gymnasium.make`` gets for every env of the factory: ``mass_scales`` where it is not the
+        default (so Pendulum and CartPole, which take no such argument, get nothing)."""
+        return {} if self.mass_scales == MASS_AND_INERTIA else {"mass_scales": self.mass_scales}
 
     def collection_env(self, split: str = "train") -> TransformedEnv:
         """The model-free recipe's ``num_envs`` copies, drawing random settings of ``split``."""
@@ -179,7 +205,9 @@ class DominoEnvFactory:
     def vector_env(
         self, num_envs: int, split: str = "train", settings: Sequence[Mapping[str, float]] | None = None
     ) -> TransformedEnv:
-        return make_vector_env(self.env_id, self.episode_len, self.history_len, num_envs, split, settings)
+        return make_vector_env(
+            self.env_id, self.episode_len, self.history_len, num_envs, split, settings, self.gym_kwargs()
+        )
 
     def info(self) -> EnvInfo:
         return env_info(self.env_id)

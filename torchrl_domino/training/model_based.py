@@ -40,7 +40,11 @@ from torchrl_domino.training.context_updater import ContextModelUpdater, NonFini
 from torchrl_domino.training.encoder_sources import build_context_model_from_config, encoder_source
 from torchrl_domino.training.envs import DominoEnvFactory, require_reward_fn
 from torchrl_domino.training.evaluation import SettingResult
-from torchrl_domino.training.model_based_budget import check_model_based_budget, evaluation_plan
+from torchrl_domino.training.model_based_budget import (
+    check_model_based_budget,
+    evaluation_episode_len,
+    evaluation_plan,
+)
 from torchrl_domino.training.model_based_steps import build_planner, evaluate_planner, train_steps
 from torchrl_domino.training.normalizers import fit_normalizers
 from torchrl_domino.training.report import summarize
@@ -96,6 +100,9 @@ class ModelBasedTrainer(Trainer):
             on the paper's budget evaluating all 24 settings every iteration costs more than
             collecting; the last iteration always evaluates the full set.
         prediction_horizon: steps of the multi-step prediction error (H_future).
+        eval_episode_len: steps of each evaluation episode (``None``: ``episode_len``, as collected).
+            Shorter than the collected episodes, it keeps returns comparable across budgets that
+            collect episodes of other lengths (the first ``eval_episode_len`` steps of the same episode).
         collect_chunk: steps per env and collector batch (the progress bar's granularity); it divides
             ``episode_len`` (or is at least as long: one batch per episode).
         progress: show tqdm bars.
@@ -129,6 +136,7 @@ class ModelBasedTrainer(Trainer):
         interim_eval_train_settings: int | None = None,
         interim_eval_test_settings: int | None = None,
         prediction_horizon: int = 5,
+        eval_episode_len: int | None = None,
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
@@ -158,6 +166,7 @@ class ModelBasedTrainer(Trainer):
         self.trajectories_per_iteration = trajectories_per_iteration
         self.episodes_per_setting, self.prediction_horizon = episodes_per_setting, prediction_horizon
         self.collect_chunk = min(collect_chunk, env_factory.episode_len)
+        self.eval_episode_len = evaluation_episode_len(eval_episode_len, env_factory.episode_len)
         self.counters = RunCounters()
 
         self.planner_generator = torch.Generator().manual_seed(seed + 1)
@@ -327,7 +336,7 @@ class ModelBasedTrainer(Trainer):
             self.model,
             settings,
             self.info.confounder_space.names,
-            self.env_factory.episode_len,
+            self.eval_episode_len,
             self.prediction_horizon,
             seed=self.seed + 1_000_003,
             progress=self.progress,

@@ -78,3 +78,16 @@ def evaluation_plan(
         "final": settings(eval_train_settings, eval_test_settings),
         "interim": settings(interim_train, interim_test),
     }
+
+
+def evaluation_episode_len(eval_episode_len: int | None, episode_len: int) -> int:
+    """The evaluation episodes' length: ``episode_len`` for ``None``, else a positive count up to it."""
+    if eval_episode_len is None:
+        return episode_len
+    check_positive_ints("algo.", or_none="or null (env.episode_len)", eval_episode_len=eval_episode_len)
+    if eval_episode_len > episode_len:
+        raise ValueError(
+            f"algo.eval_episode_len={eval_episode_len} is longer than env.episode_len={episode_len}: "
+            "the evaluation plays the first steps of an episode; choose at most that, or null"
+        )
+    return eval_episode_len

@@ -23,4 +23,5 @@ eval_test_settings: null   # test settings evaluated (null: all of them)
 interim_eval_train_settings: 2  # before the last iteration (null: as at the last): evaluation plans
 interim_eval_test_settings: 4   # every setting's episode, and 24 settings cost more than collecting
 prediction_horizon: 5      # steps of the multi-step prediction error
+eval_episode_len: null     # steps of an evaluation episode (null: env.episode_len, as collected)
 collect_chunk: 50          # steps per env and collector batch

@@ -5,7 +5,8 @@ one episode per evaluated setting of a domino MuJoCo env, each action the first 
 candidates are scored by the real simulator: at every step the env's exact MuJoCo state is captured,
 every candidate is played from it for the horizon and its env rewards summed until a termination
 (:mod:`torchrl_domino.analysis.planner_ceiling`). The CEM is the project's ``cem_optimize`` with
-``ContextCEMPlanner``'s warm start, at ``budget=paper``'s sizes unless overridden; the settings are those
+``ContextCEMPlanner``'s warm start, at ``--budget``'s sizes (default ``paper``) unless overridden, in
+that budget's physics (``env.mass_scales``) and evaluation episode length; the settings are those
 a model-based run's final evaluation plays (``algo.eval_train_settings`` spread over the train grid, every
 test setting: ``evaluation_plan``), ``--settings interim`` the interim evaluations' (2 + 4).
 
@@ -15,9 +16,9 @@ test setting: ``evaluation_plan``), ``--settings interim`` the interim evaluatio
 
 It prints a row per setting (return, return per step, seconds) and each split's mean return per step
 last, with the seconds per step and what full episodes would cost. ``--out`` (default
-``results/planner_ceiling/<env>/seed<k>.json``) keeps the rows beside the CEM sizes, settings, machine and
-commit. One step costs ``iterations × population × horizon`` simulated env steps (30,000 at the paper's
-sizes); ``--scorer rollout`` (the default on the domino envs) plays them with ``mujoco.rollout`` on
+``results/planner_ceiling/<budget>/<env>/seed<k>.json``) keeps the rows beside the CEM sizes, settings,
+machine and commit. One step costs ``iterations × population × horizon`` simulated env steps (30,000 at
+the paper's sizes); ``--scorer rollout`` (the default on the domino envs) plays them with ``mujoco.rollout`` on
 ``--threads`` threads, ``--scorer step`` through ``env.step``: the same numbers, bit for bit.
 """
 
@@ -34,6 +35,7 @@ from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
 
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 import domino_envs
@@ -93,9 +95,16 @@ def resolve_env(text: str) -> tuple[str, str]:
     )
 
 
-def paper_config():
-    """``budget=paper``'s model-based config: the planner's sizes, evaluation counts and episode length."""
-    return compose_config(["algo=mb", "budget=paper", "logger=none"])
+def budget_config(budget: str, env_name: str):
+    """``budget``'s model-based config of the env: the planner's sizes, evaluation counts, evaluation
+    episode length and the env's physics options (``env.mass_scales``)."""
+    if f"mb_{budget}" not in group_options("algo_budget"):
+        model_based = [o.removeprefix("mb_") for o in group_options("algo_budget") if o.startswith("mb_")]
+        raise AnalysisError(
+            f"--budget={budget} is not a model-based budget; choose one of {', '.join(model_based)}"
+        )
+    env = [f"env={env_name}"] if env_name in group_options("env") else []
+    return compose_config(["algo=mb", f"budget={budget}", *env, "logger=none"])
 
 
 def evaluated_len(cfg) -> int:
@@ -177,6 +186,9 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="halfcheetah_m_d", help="a recipe env name or a domino id")
     p.add_argument(
+        "--budget", default="paper", help="the model-based budget whose CEM, episodes and physics to use"
+    )
+    p.add_argument(
         "--settings", choices=PLANS, default="final", help="the final evaluation's settings or the interim's"
     )
     recipe = "default: the plan's, from algo=mb"  # absent: RECIPE
@@ -216,13 +228,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         if args.episode_len is not None:
             check_positive_ints("--", error=AnalysisError, **{"episode-len": args.episode_len})
         env_id, env_name = resolve_env(args.env)
-        probe = make_mujoco_env(env_id)
+        cfg = budget_config(args.budget, env_name)
+        gym_kwargs = instantiate(cfg.env, env_id=env_id).gym_kwargs()  # the budget's physics
+        probe = make_mujoco_env(env_id, gym_kwargs)
         space, scorable = probe.confounder_space, rollout_scorable(probe)
         probe.close()
         if args.scorer == "rollout" and not scorable:
             raise AnalysisError(f"--scorer=rollout needs a domino env's reward terms, which {env_id} lacks")
         check_counts(space, env_id, train_count, test_count)
-        cfg = paper_config()
         planner = cfg.planner
         cem = CEMSettings(
             **{name: sizes[name] if sizes[name] is not None else int(planner[name]) for name in CEM_OPTIONS},
@@ -242,7 +255,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     except AnalysisError as error:
         raise SystemExit(f"error: {error}") from None
     scorer = args.scorer if args.scorer != "auto" else ("rollout" if scorable else "step")
-    out = args.out or ROOT / "results" / "planner_ceiling" / env_name / f"seed{args.seed}.json"
+    out = args.out or ROOT / "results" / "planner_ceiling" / args.budget / env_name / f"seed{args.seed}.json"
     jobs = [(split, s) for split in ("train", "test") for s in settings[split]]
     print(
         f"{env_id}: {len(settings['train'])} train + {len(settings['test'])} test settings, "
@@ -260,6 +273,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             args.seed,
             scorer,
             args.threads,
+            gym_kwargs,
             progress=not args.no_progress,
             description=f"{i + 1}/{len(jobs)} {split} " + " ".join(f"{k}={v:g}" for k, v in setting.items()),
         )
@@ -273,6 +287,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     record = {
         "env": env_name,
         "env_id": env_id,
+        "budget": args.budget,
+        "gym_kwargs": gym_kwargs,
         "settings": args.settings,
         "train_settings": len(settings["train"]),
         "test_settings": len(settings["test"]),

@@ -104,9 +104,9 @@ def test_planning_through_the_simulator_beats_random_actions_on_halfcheetah():
 
 
 def test_the_library_defaults_are_budget_paper_s_planner():
-    from planner_ceiling import paper_config
+    from planner_ceiling import budget_config
 
-    planner = paper_config().planner
+    planner = budget_config("paper", "halfcheetah_m_d").planner
     assert CEMSettings() == CEMSettings(**{f.name: planner[f.name] for f in dataclasses.fields(CEMSettings)})
 
 
@@ -124,7 +124,7 @@ def test_the_script_writes_a_row_per_setting_with_what_made_it(tmp_path, capsys)
                              "init_var": 0.25}  # fmt: skip
     row = {"setting_id", "confounders", "episode_return", "return_per_step", "seconds", "terminated"}
     assert set(record["rows"][0]) >= row
-    assert record["machine"]["cpu_model"]
+    assert record["machine"]["cpu_model"] and record["budget"] == "paper" and record["gym_kwargs"] == {}
     printed = capsys.readouterr().out
     assert printed.startswith("machine: ") and "train mean return / step" in printed.splitlines()[-4]
 
@@ -143,6 +143,7 @@ def test_the_script_writes_a_row_per_setting_with_what_made_it(tmp_path, capsys)
         (["--episode-len", "-1"], "--episode-len=-1 must be a positive int"),
         (["--num-elites", "300"], "--num-elites=300 must be <= --population=200"),
         (["--env", "pendulum_m_l", "--scorer", "rollout"], "is not a MuJoCo env"),
+        (["--budget", "huge"], "--budget=huge is not a model-based budget; choose one of cpu, medium,"),
     ],
 )
 def test_bad_input_is_a_one_line_error_before_any_work(argv, message, monkeypatch):
@@ -156,3 +157,14 @@ def test_bad_input_is_a_one_line_error_before_any_work(argv, message, monkeypatc
         planner_ceiling.main(argv)
     text = str(refused.value)
     assert text.startswith("error: ") and message in text and "\n" not in text
+
+
+def test_a_budgets_physics_reaches_the_simulator(tmp_path):
+    from planner_ceiling import main
+
+    out = tmp_path / "ceiling.json"
+    small = ["--horizon", "2", "--population", "4", "--num-elites", "2", "--iterations", "1"]
+    main(["--env", "halfcheetah_m_d", "--budget", "paper_body_mass", "--episode-len", "1", "--train-settings",
+          "1", "--test-settings", "1", "--out", str(out), "--no-progress", *small])  # fmt: skip
+    record = json.loads(out.read_text())
+    assert record["budget"] == "paper_body_mass" and record["gym_kwargs"] == {"mass_scales": "body_mass"}

@@ -67,8 +67,9 @@ class SimulatorRestore:
     drops); the dropped positions are set to 0, which the locomotion rewards never read.
     """
 
-    def __init__(self, env_id: str, setting: dict[str, float]) -> None:
-        self.env = gym.make(env_id).unwrapped
+    def __init__(self, env_id: str, setting: dict[str, float], gym_kwargs: dict | None = None) -> None:
+        # gym_kwargs: the run's own (env.mass_scales), so the simulator has the physics the run had
+        self.env = gym.make(env_id, **(gym_kwargs or {})).unwrapped
         excluded = getattr(self.env, "excluded_positions", None)
         model = getattr(self.env, "model", None)
         obs_dim = self.env.observation_space.shape[0]
@@ -170,7 +171,9 @@ def rank_plans(
     try:
         for b, t in tqdm(jobs, desc="ranking plans", disable=not progress):
             if b not in restores:
-                restores[b] = SimulatorRestore(run.info.env_id, episodes.settings[b])
+                restores[b] = SimulatorRestore(
+                    run.info.env_id, episodes.settings[b], run.env_factory.gym_kwargs()
+                )
             predicted, real, kinds, error = _rank_state(
                 run, planner, restores[b], rollout[b], t, horizons, candidates, generator
             )

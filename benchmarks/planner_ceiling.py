@@ -19,7 +19,8 @@ last, with the seconds per step and what full episodes would cost. ``--out`` (de
 ``results/planner_ceiling/<budget>/<env>/seed<k>.json``) keeps the rows beside the CEM sizes, settings,
 machine and commit. One step costs ``iterations × population × horizon`` simulated env steps (30,000 at
 the paper's sizes); ``--scorer rollout`` (the default on the domino envs) plays them with
-``mujoco.rollout`` on ``--threads`` threads, ``--scorer step`` through ``env.step``: the same numbers, bit for bit.
+``mujoco.rollout`` on ``--threads`` threads, ``--scorer step`` through ``env.step``: the same numbers,
+bit for bit.
 """
 
 from __future__ import annotations

@@ -1,0 +1,114 @@
+"""The oracle's margin over no context, per budget: the rows of the oracle-margin ablation (issue 46).
+
+Each cell of the ablation is a model-based budget (``paper``, and ``paper`` with one official ingredient:
+``paper_optim``, ``paper_body_mass``, ``paper_long_episodes``, ...). A cell's row reads the committed run
+summaries ``results/mb_<budget>/<env>/{oracle,none}/seed<k>.json``: the last evaluation's mean return
+**per step** on test and train (each setting's return over its episode's length, so budgets with other
+episode lengths compare), the oracle's margin over no context with Welch's p, each run's wall-clock and
+the machines they ran on.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from torchrl_domino.comparisons import welch
+from torchrl_domino.run_summaries import RunSummary, find_runs
+
+METHODS = ("oracle", "none")
+SPLITS = ("test", "train")
+
+
+def return_per_step(summary: RunSummary, split: str) -> float:
+    """The last evaluation's mean over ``split``'s settings of return / episode length."""
+    rows = [r for r in summary.history[-1]["results"] if r["split"] == split]
+    return statistics.mean(r["episode_return"] / r["episode_len"] for r in rows)
+
+
+@dataclass(frozen=True)
+class MarginRow:
+    """One cell: per method and split, the per-step returns of its seeds; the runs' seconds, machines."""
+
+    budget: str
+    per_step: dict[tuple[str, str], tuple[float, ...]]  # (method, split) -> one value per seed
+    seconds: dict[str, tuple[float, ...]]  # method -> one value per seed
+    machines: tuple[str, ...]
+
+    def seeds(self, method: str) -> int:
+        return len(self.seconds.get(method, ()))
+
+    def margin(self, split: str) -> tuple[float, float]:
+        """Oracle − no context in mean return per step on ``split``, and Welch's p (NaN below 2 seeds)."""
+        oracle, none = (self.per_step.get((m, split), ()) for m in METHODS)
+        if not oracle or not none:
+            return math.nan, math.nan
+        return statistics.mean(oracle) - statistics.mean(none), welch(oracle, none)
+
+
+def margin_row(budget: str, runs: Sequence[RunSummary]) -> MarginRow:
+    """The row of ``budget`` from the runs of one env (other methods are ignored)."""
+    ours = sorted((r for r in runs if r.budget == budget and r.method in METHODS), key=lambda r: r.seed)
+    per_step = {
+        (method, split): tuple(return_per_step(r, split) for r in ours if r.method == method)
+        for method in METHODS
+        for split in SPLITS
+    }
+    seconds = {method: tuple(r.seconds for r in ours if r.method == method) for method in METHODS}
+    return MarginRow(budget, per_step, seconds, tuple(sorted({r.machine for r in ours})))
+
+
+def margin_rows(results: Path, budgets: Sequence[str], env: str) -> list[MarginRow]:
+    """The rows of ``budgets`` on ``env`` from the committed summaries under ``results/mb_<budget>/``."""
+    rows = []
+    for budget in budgets:
+        directory = results / f"mb_{budget}" / env
+        runs = find_runs([directory]) if directory.is_dir() else []
+        rows.append(margin_row(budget, runs))
+    return rows
+
+
+def _mean_std(values: Sequence[float]) -> str:
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{statistics.mean(values):.2f} ± {statistics.stdev(values):.2f}"
+
+
+def _margin(row: MarginRow, split: str) -> str:
+    gap, p = row.margin(split)
+    if math.isnan(gap):
+        return "—"
+    text = f"{gap:+.2f}"
+    return text if math.isnan(p) else f"{text}, p = {p:.3f}" if p >= 0.001 else f"{text}, p < 0.001"
+
+
+def margin_table(rows: Sequence[MarginRow], labels: dict[str, str]) -> str:
+    """The markdown table: a row per cell (``labels``: budget -> what the cell adds)."""
+    lines = [
+        "| cell | seeds (oracle / none) | oracle test | none test | margin test | oracle train | none train "
+        "| margin train | wall-clock, min (oracle / none) | machine |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        minutes = " / ".join(
+            ", ".join(f"{s / 60:.0f}" for s in row.seconds.get(m, ())) or "—" for m in METHODS
+        )
+        cells = [
+            f"`{row.budget}`: {labels.get(row.budget, '')}",
+            f"{row.seeds('oracle')} / {row.seeds('none')}",
+            _mean_std(row.per_step.get(("oracle", "test"), ())),
+            _mean_std(row.per_step.get(("none", "test"), ())),
+            _margin(row, "test"),
+            _mean_std(row.per_step.get(("oracle", "train"), ())),
+            _mean_std(row.per_step.get(("none", "train"), ())),
+            _margin(row, "train"),
+            minutes,
+            "; ".join(row.machines) or "—",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

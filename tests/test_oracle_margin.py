@@ -41,9 +41,8 @@ def test_returns_are_per_step_and_the_margin_is_oracle_minus_none_with_welch(tmp
     assert gap == pytest.approx(1.6) and 0 < p < 0.01
     assert row.seeds("oracle") == 3 and row.seconds["none"] == (600.0, 1200.0, 1800.0)
     table = margin_table([row], {"paper": "baseline"})
-    assert p < 0.001 and "| `paper`: baseline | 3 / 3 | 2.10 ± 0.10 | 0.50 ± 0.10 | +1.60, p < 0.001 |" in table
-        "| `paper`: baseline | 3 / 3 | 2.10 ± 0.10 | 0.50 ± 0.10 | +1.60, p < 0.001 |" in table and p < 0.001
-    )
+    assert p < 0.001
+    assert "| `paper`: baseline | 3 / 3 | 2.10 ± 0.10 | 0.50 ± 0.10 | +1.60, p < 0.001 |" in table
 
 
 def test_episodes_of_another_length_compare_per_step_and_one_seed_has_no_p(tmp_path):

@@ -30,6 +30,9 @@ CELLS = {  # budget -> what it adds to the appendix's budget (its YAML in recipe
     "paper_body_mass": "(d) mass scales body_mass only",
 }
 
+# Cells whose ceiling is another budget's: the same physics, CEM sizes and 200-step evaluation episodes.
+CEILING_OF = {"paper_optim": "paper", "paper_long_episodes": "paper"}
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -54,7 +57,7 @@ def main() -> None:
             print(" ".join(command), flush=True)
             subprocess.run(command, cwd=ROOT, check=False)
     budgets = [*CELLS, *(c for c in args.cells if c not in CELLS)]
-    print(margin_table(margin_rows(ROOT / "results", budgets, args.env), CELLS))
+    print(margin_table(margin_rows(ROOT / "results", budgets, args.env, CEILING_OF), CELLS))
 
 
 if __name__ == "__main__":

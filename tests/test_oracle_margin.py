@@ -58,3 +58,15 @@ def test_a_cell_without_runs_is_a_row_of_dashes(tmp_path):
     (row,) = margin_rows(tmp_path, ["paper_body_mass"], "halfcheetah_m_d")
     assert all(math.isnan(v) for v in row.margin("test"))
     assert "| `paper_body_mass`:  | 0 / 0 | — |" in margin_table([row], {})
+
+
+def test_the_ceiling_is_the_cells_own_or_the_budget_it_shares(tmp_path):
+    ceiling = tmp_path / "planner_ceiling" / "paper" / "halfcheetah_m_d"
+    ceiling.mkdir(parents=True)
+    (ceiling / "seed0.json").write_text(json.dumps({"means": {"train": 7.0, "test": 40.0}}))
+    (ceiling / "seed1.json").write_text(json.dumps({"means": {"train": 8.0, "test": 50.0}}))
+    shared, own = margin_rows(
+        tmp_path, ["paper_optim", "paper_body_mass"], "halfcheetah_m_d", {"paper_optim": "paper"}
+    )
+    assert shared.ceiling == {"test": 45.0, "train": 7.5} and own.ceiling is None
+    assert "| 45.00 / 7.50 |" in margin_table([shared], {})

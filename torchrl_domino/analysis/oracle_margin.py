@@ -5,11 +5,13 @@ Each cell of the ablation is a model-based budget (``paper``, and ``paper`` with
 summaries ``results/mb_<budget>/<env>/{oracle,none}/seed<k>.json``: the last evaluation's mean return
 **per step** on test and train (each setting's return over its episode's length, so budgets with other
 episode lengths compare), the oracle's margin over no context with Welch's p, each run's wall-clock and
-the machines they ran on.
+the machines they ran on; beside them the planner's ceiling, the same CEM planning through the real
+simulator (``benchmarks/planner_ceiling.py``'s ``results/planner_ceiling/<budget>/<env>/seed<k>.json``).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import statistics
 from collections.abc import Sequence
@@ -37,6 +39,7 @@ class MarginRow:
     per_step: dict[tuple[str, str], tuple[float, ...]]  # (method, split) -> one value per seed
     seconds: dict[str, tuple[float, ...]]  # method -> one value per seed
     machines: tuple[str, ...]
+    ceiling: dict[str, float] | None = None  # split -> the ceiling's mean return per step
 
     def seeds(self, method: str) -> int:
         return len(self.seconds.get(method, ()))
@@ -61,13 +64,30 @@ def margin_row(budget: str, runs: Sequence[RunSummary]) -> MarginRow:
     return MarginRow(budget, per_step, seconds, tuple(sorted({r.machine for r in ours})))
 
 
-def margin_rows(results: Path, budgets: Sequence[str], env: str) -> list[MarginRow]:
-    """The rows of ``budgets`` on ``env`` from the committed summaries under ``results/mb_<budget>/``."""
+def ceiling_per_step(results: Path, budget: str, env: str) -> dict[str, float] | None:
+    """The ceiling's mean return per step per split, over the seeds committed for ``budget``."""
+    paths = sorted((results / "planner_ceiling" / budget / env).glob("seed*.json"))
+    if not paths:
+        return None
+    means = [json.loads(path.read_text())["means"] for path in paths]
+    return {
+        split: statistics.mean(m[split] for m in means) for split in SPLITS if all(split in m for m in means)
+    }
+
+
+def margin_rows(
+    results: Path, budgets: Sequence[str], env: str, ceiling_of: dict[str, str] | None = None
+) -> list[MarginRow]:
+    """The rows of ``budgets`` on ``env`` from the committed summaries under ``results/mb_<budget>/``;
+    ``ceiling_of`` names, for a budget with the physics, CEM and evaluation episodes of another, the
+    budget whose ceiling it shares (default: its own)."""
     rows = []
     for budget in budgets:
         directory = results / f"mb_{budget}" / env
         runs = find_runs([directory]) if directory.is_dir() else []
-        rows.append(margin_row(budget, runs))
+        row = margin_row(budget, runs)
+        ceiling = ceiling_per_step(results, (ceiling_of or {}).get(budget, budget), env)
+        rows.append(MarginRow(row.budget, row.per_step, row.seconds, row.machines, ceiling))
     return rows
 
 
@@ -91,8 +111,8 @@ def margin_table(rows: Sequence[MarginRow], labels: dict[str, str]) -> str:
     """The markdown table: a row per cell (``labels``: budget -> what the cell adds)."""
     lines = [
         "| cell | seeds (oracle / none) | oracle test | none test | margin test | oracle train | none train "
-        "| margin train | wall-clock, min (oracle / none) | machine |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| margin train | ceiling test / train | wall-clock, min (oracle / none) | machine |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         minutes = " / ".join(
@@ -107,6 +127,7 @@ def margin_table(rows: Sequence[MarginRow], labels: dict[str, str]) -> str:
             _mean_std(row.per_step.get(("oracle", "train"), ())),
             _mean_std(row.per_step.get(("none", "train"), ())),
             _margin(row, "train"),
+            " / ".join(f"{row.ceiling[s]:.2f}" for s in SPLITS) if row.ceiling else "—",
             minutes,
             "; ".join(row.machines) or "—",
         ]

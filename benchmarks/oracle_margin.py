@@ -6,6 +6,7 @@ oracle none``, whose finished summaries are committed under ``results/mb_<cell>/
 
     python benchmarks/oracle_margin.py --cells paper_optim --seeds 0   # run one cell's pair, then the table
     python benchmarks/oracle_margin.py --table-only                    # the table from results/ alone
+    python benchmarks/oracle_margin.py --table-only --update docs/results.md   # and into its block there
 
 The table (:mod:`torchrl_domino.analysis.oracle_margin`) gives each cell's mean return per step on
 test and train, the oracle's margin with Welch's p, and the runs' wall-clock and machines.
@@ -18,20 +19,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from torchrl_domino.analysis.oracle_margin import margin_rows, margin_table
+from torchrl_domino.analysis.oracle_margin import CEILING_OF, CELLS, margin_rows, margin_table, with_table
 from torchrl_domino.machine import machine_header
 from torchrl_domino.training.config_checks import group_options
 
 ROOT = Path(__file__).resolve().parents[1]
-CELLS = {  # budget -> what it adds to the appendix's budget (its YAML in recipes/algo_budget/mb_<cell>.yaml)
-    "paper": "the appendix's text (baseline)",
-    "paper_optim": "(a) Adam 1e-3, batches of 256, per-layer weight decay",
-    "paper_long_episodes": "(c) 1000-step episodes, the same 20,000 env steps",
-    "paper_body_mass": "(d) mass scales body_mass only",
-}
-
-# Cells whose ceiling is another budget's: the same physics, CEM sizes and 200-step evaluation episodes.
-CEILING_OF = {"paper_optim": "paper", "paper_long_episodes": "paper"}
 
 
 def main() -> None:
@@ -41,6 +33,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--jobs", type=int, default=2, help="runs side by side")
     parser.add_argument("--table-only", action="store_true")
+    parser.add_argument("--update", type=Path, help="write the table into this file's oracle-margin block")
     args = parser.parse_args()
     model_based = [o.removeprefix("mb_") for o in group_options("algo_budget") if o.startswith("mb_")]
     for cell in args.cells:
@@ -57,7 +50,11 @@ def main() -> None:
             print(" ".join(command), flush=True)
             subprocess.run(command, cwd=ROOT, check=False)
     budgets = [*CELLS, *(c for c in args.cells if c not in CELLS)]
-    print(margin_table(margin_rows(ROOT / "results", budgets, args.env, CEILING_OF), CELLS))
+    table = margin_table(margin_rows(ROOT / "results", budgets, args.env, CEILING_OF), CELLS)
+    print(table)
+    if args.update:
+        args.update.write_text(with_table(args.update.read_text(), table))
+        print(f"updated {args.update}")
 
 
 if __name__ == "__main__":

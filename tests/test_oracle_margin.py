@@ -70,3 +70,16 @@ def test_the_ceiling_is_the_cells_own_or_the_budget_it_shares(tmp_path):
     )
     assert shared.ceiling == {"test": 45.0, "train": 7.5} and own.ceiling is None
     assert "| 45.00 / 7.50 |" in margin_table([shared], {})
+
+
+def test_the_table_in_results_md_is_the_committed_summaries():
+    from pathlib import Path
+
+    from torchrl_domino.analysis.oracle_margin import CEILING_OF, CELLS, with_table
+
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "results.md").read_text()
+    rows = margin_rows(root / "results", list(CELLS), "halfcheetah_m_d", CEILING_OF)
+    assert with_table(doc, margin_table(rows, CELLS)) == doc  # regenerate: oracle_margin.py --update
+    with pytest.raises(ValueError, match="no '<!-- oracle-margin table"):
+        with_table("no block here", "table")

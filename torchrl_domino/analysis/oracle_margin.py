@@ -21,6 +21,16 @@ from pathlib import Path
 from torchrl_domino.comparisons import welch
 from torchrl_domino.run_summaries import RunSummary, find_runs
 
+CELLS = {  # budget -> what it adds to the appendix's budget (its YAML in recipes/algo_budget/mb_<cell>.yaml)
+    "paper": "the appendix's text (baseline)",
+    "paper_optim": "(a) Adam 1e-3, batches of 256, per-layer weight decay",
+    "paper_long_episodes": "(c) 1000-step episodes, the same 20,000 env steps",
+    "paper_body_mass": "(d) mass scales body_mass only",
+}
+
+# Cells whose ceiling is another budget's: the same physics, CEM sizes and 200-step evaluation episodes.
+CEILING_OF = {"paper_optim": "paper", "paper_long_episodes": "paper"}
+
 METHODS = ("oracle", "none")
 SPLITS = ("test", "train")
 
@@ -133,3 +143,16 @@ def margin_table(rows: Sequence[MarginRow], labels: dict[str, str]) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+BLOCK_START = "<!-- oracle-margin table: python benchmarks/oracle_margin.py --table-only -->"
+BLOCK_END = "<!-- /oracle-margin table -->"
+
+
+def with_table(markdown: str, table: str) -> str:
+    """``markdown`` with the table between :data:`BLOCK_START` and :data:`BLOCK_END` replaced by
+    ``table`` (``oracle_margin.py --update docs/results.md``); a one-line error without the block."""
+    start, end = markdown.find(BLOCK_START), markdown.find(BLOCK_END)
+    if start < 0 or end < start:
+        raise ValueError(f"no {BLOCK_START!r} ... {BLOCK_END!r} block to update")
+    return markdown[: start + len(BLOCK_START)] + "\n" + table + "\n" + markdown[end:]

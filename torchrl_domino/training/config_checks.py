@@ -116,9 +116,10 @@ def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
 def _budget_not_for_algo(algo_budget: str) -> str:
     """``algo_budget/<algo>_<budget>`` is missing: which budgets ``algo`` has (``budget=official`` and the
     ablation cells are model-based only)."""
-    algo = next(
-        a for a in sorted(group_options("algo"), key=len, reverse=True) if algo_budget.startswith(f"{a}_")
-    )
+    algos = sorted(group_options("algo"), key=len, reverse=True)
+    algo = next((a for a in algos if algo_budget.startswith(f"{a}_")), None)
+    if algo is None:  # not <algo>_<budget>: Hydra's own words
+        return f"Could not find 'algo_budget/{algo_budget}'"
     budget = algo_budget.removeprefix(f"{algo}_")
     have = sorted(
         o.removeprefix(f"{algo}_") for o in group_options("algo_budget") if o.startswith(f"{algo}_")

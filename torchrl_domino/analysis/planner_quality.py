@@ -82,6 +82,10 @@ VARIANTS: tuple[PlannerVariant, ...] = (
     icem(25, 4),
     icem(100, 3, keep_best=False),  # act on the final mean, as CEM does
     icem(100, 3, noise_beta=0.0),  # white noise
+    icem(50, 4, noise_beta=0.0),
+    icem(50, 3, noise_beta=0.0),
+    icem(25, 4, noise_beta=0.0),
+    icem(100, 3, noise_beta=0.0, keep_best=False),
     icem(200, 5, keep_best=False),
     PlannerVariant(
         "mbrl-icem-100x3", icem(100, 3).planner, "mbrl-icem",

@@ -46,21 +46,27 @@ def test_the_appendix_budget_is_unchanged():
     assert cfg.algo.eval_episode_len is None and cfg.planner.num_particles is None
 
 
-def test_the_ensemble_cell_changes_the_model_and_the_planner_only():
+def test_the_ensemble_cell_changes_the_model_and_the_interim_evaluations_only():
     paper, _ = _composed("env=halfcheetah_m_d", "budget=paper")
     cell, _ = _composed("env=halfcheetah_m_d", "budget=paper_ensemble")
     assert (cell.dynamics.ensemble_size, cell.planner.num_particles) == (5, 5)
-    planner = cell.planner
-    assert (planner.optimizer, planner.noise_beta) == ("icem", 0.0)
-    assert (planner.population, planner.num_elites, planner.iterations) == (100, 10, 3)
-    assert (cell.algo, cell.env, cell.loss) == (paper.algo, paper.env, paper.loss)
+    assert (cell.algo.interim_eval_train_settings, cell.algo.interim_eval_test_settings) == (1, 2)
+    cell.dynamics.ensemble_size = paper.dynamics.ensemble_size
+    cell.planner.num_particles = paper.planner.num_particles
+    cell.algo.interim_eval_train_settings = paper.algo.interim_eval_train_settings
+    cell.algo.interim_eval_test_settings = paper.algo.interim_eval_test_settings
+    assert (cell.algo, cell.env, cell.loss, cell.planner, cell.dynamics) == (
+        paper.algo, paper.env, paper.loss, paper.planner, paper.dynamics,
+    )  # fmt: skip
 
 
 def test_the_combined_cell_is_the_three_ingredients_together():
     combined, per_env = _composed("env=halfcheetah_m_d", "budget=paper_combined")
     optim, _ = _composed("env=halfcheetah_m_d", "budget=paper_optim")
     ensemble, _ = _composed("env=halfcheetah_m_d", "budget=paper_ensemble")
-    assert combined.algo == optim.algo
+    for key in ("lr", "batch_size", "dynamics_weight_decays", "encoder_weight_decays"):
+        assert combined.algo[key] == optim.algo[key], key
+    assert combined.algo.interim_eval_test_settings == ensemble.algo.interim_eval_test_settings
     assert (combined.planner, combined.dynamics) == (ensemble.planner, ensemble.dynamics)
     assert per_env == {"episode_len": 200, "mass_scales": "body_mass"}
 

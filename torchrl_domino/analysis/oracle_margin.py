@@ -26,7 +26,7 @@ CELLS = {  # budget -> what it adds to the appendix's budget (its YAML in recipe
     "paper_optim": "(a) Adam 1e-3, batches of 256, per-layer weight decay",
     "paper_long_episodes": "(c) 1000-step episodes, the same 20,000 env steps",
     "paper_body_mass": "(d) mass scales body_mass only",
-    "paper_ensemble": "(b) 5-member ensemble, 5 particles (white-noise iCEM 100 x 3)",
+    "paper_ensemble": "(b) 5-member ensemble, 5 particles",
     "paper_combined": "(a) + (b) + (d)",
 }
 

@@ -34,8 +34,8 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from torchrl_domino import keys
 from torchrl_domino.analysis.loading import load_run
-from torchrl_domino.machine import machine_header
 from torchrl_domino.modules.oracle_encoder import OracleContextEncoder
+from torchrl_domino.utils.machine import machine_header
 
 WAYS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "true": lambda context: context,

@@ -20,8 +20,8 @@ from pathlib import Path
 import torch
 
 from torchrl_domino.analysis.loading import load_run
-from torchrl_domino.machine import machine_header
 from torchrl_domino.training.ppo_update import explained_variance
+from torchrl_domino.utils.machine import machine_header
 
 
 def critic_fit(run_dir: Path, batches: int, seed: int) -> dict[str, float]:

@@ -34,7 +34,7 @@ from torchrl_domino.analysis.cross_run import (
     run_summaries,
 )
 from torchrl_domino.analysis.loading import AnalysisError
-from torchrl_domino.comparisons import CLAIMED_PAIRS, welch
+from torchrl_domino.reporting.comparisons import CLAIMED_PAIRS, welch
 
 SPLITS = ("train", "test")
 

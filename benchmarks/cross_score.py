@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from torchrl_domino.analysis.analyze import count_or_all
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
 from torchrl_domino.analysis.loading import (
     POLICIES,
@@ -40,9 +41,8 @@ from torchrl_domino.analysis.loading import (
     planner_overrides,
     run_names,
 )
-from torchrl_domino.analyze import count_or_all
-from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import CheckpointError
+from torchrl_domino.utils.machine import machine_header, machine_info
 
 SPLITS = ("train", "test")
 

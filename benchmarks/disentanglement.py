@@ -19,8 +19,8 @@ from __future__ import annotations
 import argparse
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.machine import machine_header
-from torchrl_domino.probing import ProbeResult, collect_random_episodes, train_and_probe
+from torchrl_domino.analysis.probing import ProbeResult, collect_random_episodes, train_and_probe
+from torchrl_domino.utils.machine import machine_header
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
 NAMES = ("mass", "length")

@@ -31,8 +31,8 @@ from torchrl.envs import Compose, GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.machine import machine_header
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+from torchrl_domino.utils.machine import machine_header
 
 ENV_ID = "domino_envs/HalfCheetah-m-d-v0"
 

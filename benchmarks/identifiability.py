@@ -74,26 +74,26 @@ from torch import Tensor, nn
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
-from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
-from torchrl_domino.machine import machine_header, machine_info
-from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
-from torchrl_domino.objectives import ContextModel, build_context_model
-from torchrl_domino.objectives.cross_estimators import check_cross_estimator
-from torchrl_domino.objectives.infonce import check_negatives
-from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.probing import (
+from torchrl_domino.analysis.probing import (
     collect_random_episodes,
     episode_contexts,
     per_head_r2,
     ridge_r2,
     train_context_model,
 )
+from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
+from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
+from torchrl_domino.objectives import ContextModel, build_context_model
+from torchrl_domino.objectives.cross_estimators import check_cross_estimator
+from torchrl_domino.objectives.infonce import check_negatives
+from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.training import fit_normalizers
 from torchrl_domino.training.config_checks import compose_config
 from torchrl_domino.training.envs import env_info
 from torchrl_domino.training.evaluation import prediction_errors
 from torchrl_domino.training.provenance import source_commit
 from torchrl_domino.transforms import rebuild_history
+from torchrl_domino.utils.machine import machine_header, machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "identifiability"

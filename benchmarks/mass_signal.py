@@ -14,8 +14,8 @@ from __future__ import annotations
 from tensordict import TensorDictBase
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.machine import machine_header
-from torchrl_domino.probing import collect_random_episodes
+from torchrl_domino.analysis.probing import collect_random_episodes
+from torchrl_domino.utils.machine import machine_header
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
 DT, MAX_TORQUE = 0.05, 2.0  # gymnasium's Pendulum-v1

@@ -19,8 +19,8 @@ import torch
 
 from torchrl_domino.analysis.planner_ceiling import make_mujoco_env, real_objective
 from torchrl_domino.analysis.simulator import MujocoState, make_scorer
-from torchrl_domino.machine import machine_header
 from torchrl_domino.planners.optimizer import cem_optimize, icem_optimize
+from torchrl_domino.utils.machine import machine_header
 
 ENV_ID = "domino_envs/HalfCheetah-m-d-v0"
 ROWS = (("cem", {}), ("icem", {}), ("icem", {"keep_best": False}), ("icem", {"noise_beta": 0.0}))

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_domino.analysis.analyze import count_or_all
 from torchrl_domino.analysis.collecting import choose_settings, collect_episodes
 from torchrl_domino.analysis.loading import AnalysisError, load_run, planner_overrides, run_names
 from torchrl_domino.analysis.plan_ranking import (
@@ -39,9 +40,8 @@ from torchrl_domino.analysis.plan_ranking import (
     rank_plans,
     summarize,
 )
-from torchrl_domino.analyze import count_or_all
-from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import CheckpointError
+from torchrl_domino.utils.machine import machine_header, machine_info
 
 
 def summary_table(results: dict[str, list[RankingSummary]]) -> str:

@@ -74,9 +74,9 @@ from torchrl.envs import ModelBasedEnvBase
 from torchrl.modules import CEMPlanner as TorchRLCEMPlanner
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.compute_dtype import resolve_compute_dtype
-from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextualDynamics
+from torchrl_domino.utils.compute_dtype import resolve_compute_dtype
+from torchrl_domino.utils.machine import machine_header
 
 ENV_ID = "domino_envs/HalfCheetah-m-d-v0"
 OBS_DIM, ACT_DIM = 17, 6

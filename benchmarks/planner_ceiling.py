@@ -40,16 +40,16 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 import domino_envs
-from torchrl_domino._checks import check_positive_ints
+from torchrl_domino.analysis.analyze import count_or_all
 from torchrl_domino.analysis.collecting import choose_settings
 from torchrl_domino.analysis.loading import AnalysisError
 from torchrl_domino.analysis.planner_ceiling import CEMSettings, ceiling_episode, make_mujoco_env
 from torchrl_domino.analysis.simulator import SCORERS, rollout_scorable
-from torchrl_domino.analyze import count_or_all
-from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.config_checks import RECIPES_DIR, compose_config, group_options
 from torchrl_domino.training.model_based_budget import evaluation_plan
 from torchrl_domino.training.provenance import source_commit
+from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.machine import machine_header, machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANS = ("final", "interim")

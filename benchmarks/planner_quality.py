@@ -51,7 +51,7 @@ from torchrl_domino.analysis.planner_quality import (
     play_variant,
     variant_planner,
 )
-from torchrl_domino.machine import machine_header
+from torchrl_domino.utils.machine import machine_header
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "benchmarks" / "runs"

@@ -51,13 +51,13 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, ParallelEnv, RewardSum, SerialEnv, TransformedEnv
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.machine import machine_header
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import PPOTrainer
 from torchrl_domino.training.config_checks import compose_config
 from torchrl_domino.training.envs import make_env
 from torchrl_domino.transforms import ContextTransform
 from torchrl_domino.transitions import transitions_into
+from torchrl_domino.utils.machine import machine_header
 
 EVAL_EVERY = 10_000  # App. D.2: an evaluation every 10,000 collected frames
 

@@ -4,8 +4,8 @@ One Hydra multirun of ``recipe=mb_<method> env=<env> budget=<budget> seed=<seed>
 ``benchmarks/runs/mb_<budget>/<overrides>``, on the joblib launcher (``--launcher submitit_slurm`` or
 ``ray`` elsewhere); see ``sweep.py``. Each finished run's summary goes to the committed
 ``results/mb_<budget>/<env>/<method>/seed<seed>.json``, so a sweep also resumes on a fresh machine. Then
-it prints ``python -m torchrl_domino.report results/mb_<budget>``: the mean ± std (over seeds) of the
-last evaluation's test and train return and prediction errors, with the wall-clock time per run.
+it prints ``python -m torchrl_domino.reporting.report results/mb_<budget>``: the mean ± std (over seeds)
+of the last evaluation's test and train return and prediction errors, with the wall-clock time per run.
 
     python benchmarks/reproduce_mb.py --budget medium      # the issue-10 sweep: 30 runs of <= 15 min
     python benchmarks/reproduce_mb.py --envs pendulum_m_l --seeds 0 --methods oracle none

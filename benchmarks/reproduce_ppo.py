@@ -4,8 +4,8 @@ One Hydra multirun of ``recipe=ppo_<method> env=<env> budget=paper seed=<seed>``
 ``benchmarks/runs/ppo_paper/<overrides>`` (see ``sweep.py``); it resumes a stopped sweep. The
 ``ppo_domino``, ``ppo_mino`` and ``ppo_tmcl`` recipes pre-train their encoder on random episodes first;
 ``ppo_oracle`` reads the true confounders, the ceiling, and plain PPO (``none``) is the floor. Then it
-prints ``python -m torchrl_domino.report results/ppo_paper``: the mean ± std (over seeds) of the last
-evaluation's train and test return, and of their mean over the last 5 evaluations (the last 50k steps
+prints ``python -m torchrl_domino.reporting.report results/ppo_paper``: the mean ± std (over seeds) of the
+last evaluation's train and test return, and of their mean over the last 5 evaluations (the last 50k steps
 at the paper budget), the wall-clock time per run, and the paper's own figure (Tables 1-2). The paper
 runs 5 seeds.
 

@@ -11,8 +11,8 @@ finished runs and resumes killed ones by itself. What this script adds is the co
 finished run's ``results.json`` (its overrides, source commit, evaluation history and wall-clock; no
 checkpoint, no log) is copied to ``results/<algo>_<budget>/<env>/<method>/seed<seed>.json``, and before a
 sweep starts every committed summary is put back into its run's directory, so on a fresh machine the
-multirun skips what has been run anywhere. The table is then ``python -m torchrl_domino.report`` of the
-committed tree.
+multirun skips what has been run anywhere. The table is then ``python -m
+torchrl_domino.reporting.report`` of the committed tree.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from torchrl_domino.machine import machine_header
-from torchrl_domino.report import find_runs, report
+from torchrl_domino.reporting.report import find_runs, report
 from torchrl_domino.training.config_checks import CONFIG_NAME, RECIPES_DIR
 from torchrl_domino.training.run_dir import multirun_subdir
+from torchrl_domino.utils.machine import machine_header
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"

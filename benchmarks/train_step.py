@@ -57,9 +57,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino import keys
-from torchrl_domino.compute_dtype import resolve_compute_dtype
 from torchrl_domino.data import ContextBatchSampler
-from torchrl_domino.machine import machine_header
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.modules.history_bodies import FlatHistoryBody, SetHistoryBody
 from torchrl_domino.objectives import ContextModel, build_context_model
@@ -67,6 +65,8 @@ from torchrl_domino.objectives.cross_estimators import floored
 from torchrl_domino.objectives.sub_batches import encode_sub_batches
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
 from torchrl_domino.training.envs import env_info
+from torchrl_domino.utils.compute_dtype import resolve_compute_dtype
+from torchrl_domino.utils.machine import machine_header
 
 BATCH, NEGATIVES, HISTORY, FUTURE, LR = 128, 15, 10, 5, 1e-4
 FORMS = ("sampled", "in_batch")  # DecomposedInfoNCELoss(negatives=): the paper's (today's) and the new

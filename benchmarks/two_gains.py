@@ -40,12 +40,12 @@ from tensordict import TensorDict
 from torch import Tensor, nn
 
 from torchrl_domino import keys
-from torchrl_domino.machine import machine_header
+from torchrl_domino.analysis.probing import per_head_r2
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
 from torchrl_domino.objectives import DecomposedInfoNCELoss
 from torchrl_domino.objectives.cross_estimators import check_cross_estimator
 from torchrl_domino.objectives.infonce import check_negatives
-from torchrl_domino.probing import per_head_r2
+from torchrl_domino.utils.machine import machine_header
 
 HISTORY_LEN, SETTINGS, BATCH = 10, 256, 128
 CONTEXT_DIM = 10  # m, as recipes/encoder/set.yaml

@@ -1,5 +1,5 @@
-"""``python -m torchrl_domino.analyze``: the PNGs of a smoke run, wandb images, the numbers behind the
-figures on data with a known answer, and one-line errors for bad input."""
+"""``python -m torchrl_domino.analysis.analyze``: the PNGs of a smoke run, wandb images, the numbers
+behind the figures on data with a known answer, and one-line errors for bad input."""
 
 from __future__ import annotations
 
@@ -27,9 +27,9 @@ from torchrl_domino.analysis import (
     probe_heads,
     tsne_2d,
 )
+from torchrl_domino.analysis.analyze import main
 from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
-from torchrl_domino.analyze import main
-from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
+from torchrl_domino.analysis.probing import leave_one_group_out_r2, ridge_r2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # cross_score
 

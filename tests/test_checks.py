@@ -2,8 +2,8 @@
 
 import pytest
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.planners import ContextCEMPlanner
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.0, True, None, "8"])

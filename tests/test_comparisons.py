@@ -1,13 +1,13 @@
-"""The claims' figures (:mod:`torchrl_domino.comparisons`): seed-by-seed tables and Welch's test of the
-claimed pairs, from run summaries written by hand (no training)."""
+"""The claims' figures (:mod:`torchrl_domino.reporting.comparisons`): seed-by-seed tables and Welch's
+test of the claimed pairs, from run summaries written by hand (no training)."""
 
 import math
 
 import pytest
 from test_report import write_summary
 
-from torchrl_domino.comparisons import welch
-from torchrl_domino.report import find_runs, main, report
+from torchrl_domino.reporting.comparisons import welch
+from torchrl_domino.reporting.report import find_runs, main, report
 
 
 def test_welch_is_the_two_sided_unequal_variance_test():

@@ -8,12 +8,18 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_domino import compute_dtype, machine
-from torchrl_domino.compute_dtype import ComputeDtype, check_compute_dtype, resolve_compute_dtype
-from torchrl_domino.machine import BF16Support, bf16_support, machine_header, machine_info, machine_label
 from torchrl_domino.modules import ContextualDynamics
 from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.report import find_runs, report
+from torchrl_domino.reporting.report import find_runs, report
+from torchrl_domino.utils import compute_dtype, machine
+from torchrl_domino.utils.compute_dtype import ComputeDtype, check_compute_dtype, resolve_compute_dtype
+from torchrl_domino.utils.machine import (
+    BF16Support,
+    bf16_support,
+    machine_header,
+    machine_info,
+    machine_label,
+)
 
 NATIVE = BF16Support(native=True, reported=True, slowdown=0.6, feature="AVX512_BF16")
 EMULATED = BF16Support(native=False, reported=False, slowdown=55.0, feature=None)

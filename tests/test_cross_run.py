@@ -14,7 +14,7 @@ import pytest
 from torchrl_domino.analysis.cross_run import OverestimatePoint, margin_shares, rank_correlation
 from torchrl_domino.analysis.loading import AnalysisError
 from torchrl_domino.analysis.plan_ranking import StateRanking, executed_overestimate, rankings_from_record
-from torchrl_domino.run_summaries import RunSummary
+from torchrl_domino.reporting.run_summaries import RunSummary
 
 
 def _summary(method: str, seed: int) -> RunSummary:

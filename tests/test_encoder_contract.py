@@ -9,11 +9,11 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from user_encoder import GRUContextEncoder
 
+from torchrl_domino.analysis.probing import collect_random_episodes
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.modules import context_shape
 from torchrl_domino.objectives import build_context_model
 from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.probing import collect_random_episodes
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
 from torchrl_domino.training.config_checks import compose_config

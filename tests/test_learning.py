@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino.probing import collect_random_episodes, train_and_probe
+from torchrl_domino.analysis.probing import collect_random_episodes, train_and_probe
 
 ENV_ID = "domino_envs/Pendulum-m-l-v0"
 NAMES = ("mass", "length")

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from torchrl_domino.analysis.oracle_margin import margin_row, margin_rows, margin_table
-from torchrl_domino.run_summaries import read_summary
+from torchrl_domino.reporting.run_summaries import read_summary
 
 
 def _summary(tmp_path, budget, method, seed, test_return, train_return, episode_len=200):

@@ -231,7 +231,7 @@ def test_the_entry_point_writes_results_that_the_report_tables_beside_ppo(tmp_pa
     run_train("recipe=pearl", "budget=smoke", "logger=none", "progress=false", f"hydra.run.dir={run_dir}")
     summary = json.loads((run_dir / "results.json").read_text())
     assert summary["algo"] == "pearl" and summary["history"][-1]["frames"] == summary["frames"]
-    from torchrl_domino.report import find_runs, report
+    from torchrl_domino.reporting.report import find_runs, report
 
     runs = find_runs([tmp_path])
     assert [run.label for run in runs] == ["PEARL"]

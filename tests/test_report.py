@@ -1,5 +1,5 @@
-"""``python -m torchrl_domino.report``: tables and curves from run summaries written by hand (no training),
-the committed docs' tables, and the reproduction grids' committed summaries."""
+"""``python -m torchrl_domino.reporting.report``: tables and curves from run summaries written by hand
+(no training), the committed docs' tables, and the reproduction grids' committed summaries."""
 
 import json
 import shutil
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_domino.report import find_runs, main, mean_std, plot_curves, report, update_document
+from torchrl_domino.reporting.report import find_runs, main, mean_std, plot_curves, report, update_document
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))

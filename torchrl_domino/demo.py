@@ -17,8 +17,8 @@ from torchrl.envs import Compose, GymEnv, TransformedEnv
 from tqdm import tqdm
 
 from domino_envs import ENV_IDS, SPLITS, check_env_id
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,6 @@ from hydra.types import RunMode
 from hydra.utils import get_class
 from omegaconf import DictConfig
 
-from torchrl_domino.machine import machine_header, machine_info
 from torchrl_domino.training.checkpoint import (
     CheckpointError,
     check_readable,
@@ -70,6 +69,7 @@ from torchrl_domino.training.run_dir import (
     lock_run_dir,
 )
 from torchrl_domino.training.trainer import Trainer
+from torchrl_domino.utils.machine import machine_header, machine_info
 
 log = logging.getLogger("torchrl_domino")
 MULTIRUN_FLAGS = ("-m", "--multirun")

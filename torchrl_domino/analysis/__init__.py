@@ -1,6 +1,6 @@
 """Analysis of a finished run: what its context learned and what it is worth (``docs/analysis.md``).
 
-``python -m torchrl_domino.analyze <run_dir>`` runs :func:`analyze_run`; the parts are usable alone:
+``python -m torchrl_domino.analysis.analyze <run_dir>`` runs :func:`analyze_run`; the parts are usable alone:
 :func:`load_run` (a run rebuilt from its directory), :func:`collect_episodes` / :func:`context_points` /
 :func:`setting_scores` (held-out episodes and what is read off them), :func:`pca_2d` / :func:`tsne_2d`,
 :func:`probe_heads`, and the plotting functions of :mod:`torchrl_domino.analysis.figures`.

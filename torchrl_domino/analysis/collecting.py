@@ -15,11 +15,11 @@ from tensordict import TensorDictBase
 from torch import Tensor, nn
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.modules import encode_context
 from torchrl_domino.training.envs import evaluation_settings
 from torchrl_domino.training.evaluation import prediction_errors, rollout_first_episodes
+from torchrl_domino.utils.checks import check_positive_ints
 
 SPLITS = ("train", "test")
 SEED_OFFSET = 2_000_029  # the run's evaluation seeds its envs with seed + 1_000_003: other initial states

@@ -26,8 +26,8 @@ from scipy.stats import spearmanr
 
 from torchrl_domino.analysis.loading import AnalysisError, run_names
 from torchrl_domino.analysis.plan_ranking import executed_overestimate, rankings_from_record
-from torchrl_domino.comparisons import welch
-from torchrl_domino.run_summaries import RunSummary, read_summary
+from torchrl_domino.reporting.comparisons import welch
+from torchrl_domino.reporting.run_summaries import RunSummary, read_summary
 
 __all__ = [
     "ERROR_METRICS",

@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from torchrl_domino.comparisons import welch
-from torchrl_domino.run_summaries import RunSummary, find_runs
+from torchrl_domino.reporting.comparisons import welch
+from torchrl_domino.reporting.run_summaries import RunSummary, find_runs
 
 CELLS = {  # budget -> what it adds to the appendix's budget (its YAML in recipes/algo_budget/mb_<cell>.yaml)
     "paper": "the appendix's text (baseline)",

@@ -1,5 +1,5 @@
-"""``analyze_run``: a run directory in, the analysis PNGs out (what ``python -m torchrl_domino.analyze``
-runs).
+"""``analyze_run``: a run directory in, the analysis PNGs out (what ``python -m
+torchrl_domino.analysis.analyze`` runs).
 
 1. check the options and the directory (one-line errors, before any work);
 2. rebuild the run from its config and load its final checkpoint (:func:`load_run`);
@@ -19,7 +19,6 @@ from pathlib import Path
 
 import torch
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis import figures
 from torchrl_domino.analysis.collecting import (
     ContextPoints,
@@ -33,6 +32,7 @@ from torchrl_domino.analysis.loading import POLICIES, AnalysisError, LoadedRun, 
 from torchrl_domino.analysis.probes import HeadProbes, probe_heads
 from torchrl_domino.analysis.projections import head_features, pca_2d, tsne_2d
 from torchrl_domino.analysis.wandb_images import log_images, wandb_run_id
+from torchrl_domino.utils.checks import check_positive_ints
 
 FIGURES = {
     "contexts_pca": "contexts in 2-D (PCA), one panel per head",

@@ -36,13 +36,13 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis.collecting import Episodes
 from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.analysis.simulator import open_loop_returns
 from torchrl_domino.modules import encode_context
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.planners.rollout import model_step, rollout_objective
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 @dataclass(frozen=True)

@@ -33,10 +33,10 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 import domino_envs
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.analysis.loading import AnalysisError
 from torchrl_domino.analysis.simulator import SCORERS, MujocoState, is_mujoco, make_scorer
 from torchrl_domino.planners.optimizer import Objective, cem_optimize
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 @dataclass(frozen=True)

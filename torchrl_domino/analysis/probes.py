@@ -1,11 +1,11 @@
 """The head × confounder probe matrix: how much of each confounder a linear probe reads off each head.
 
-The probe is :mod:`torchrl_domino.probing`'s ridge regression (standardised features, unpenalised
+The probe is :mod:`torchrl_domino.analysis.probing`'s ridge regression (standardised features, unpenalised
 intercept), as ``benchmarks/identifiability.py`` and ``benchmarks/disentanglement.py`` use it. Two
 scores per (head, confounder):
 
 * **unseen train settings**: leave one train setting out, fit on the others, predict it; R² over all
-  predictions (:func:`~torchrl_domino.probing.leave_one_group_out_r2`). A probe scored on other
+  predictions (:func:`~torchrl_domino.analysis.probing.leave_one_group_out_r2`). A probe scored on other
   episodes of the settings it was fitted on could score well by telling the few settings apart; this one
   must carry over to a setting it never saw;
 * **test settings**: fitted on every train setting, scored on the test settings (extrapolation: the
@@ -20,8 +20,8 @@ import torch
 from torch import Tensor
 
 from torchrl_domino.analysis.collecting import ContextPoints
+from torchrl_domino.analysis.probing import leave_one_group_out_r2, ridge_r2
 from torchrl_domino.analysis.projections import ALL_HEADS
-from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
 
 
 @dataclass(frozen=True)

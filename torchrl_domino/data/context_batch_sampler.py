@@ -15,9 +15,9 @@ from torch import Tensor
 from torchrl.data import ReplayBuffer, SliceSampler
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data import draw_rules, shared_factors
 from torchrl_domino.data.trajectory_index import TrajectoryIndex, build_trajectory_index, gather_histories
+from torchrl_domino.utils.checks import check_positive_ints
 
 __all__ = ["ContextBatchSampler", "positive_other_episode"]
 

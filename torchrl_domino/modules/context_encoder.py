@@ -9,9 +9,9 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules.history_bodies import history_body
 from torchrl_domino.transitions import transition_dim
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 class ContextEncoderNet(nn.Module):

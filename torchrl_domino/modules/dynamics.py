@@ -16,8 +16,8 @@ from torch import Tensor, nn
 from torchrl.modules import MLP
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules.normalizer import Normalizer
+from torchrl_domino.utils.checks import check_positive_ints
 
 CONTEXT_MODES = ("input", "heads", "none")
 

@@ -16,7 +16,7 @@ class RunningNormalizer(Normalizer):
     ``VecNormalize``; App. D.2 does not say whether the paper's PPO had it), kept inside the policy
     rather than in the env as TorchRL's ``VecNormV2`` keeps it: so the statistics travel with the
     actor's and the critic's ``state_dict`` into the checkpoint, the evaluation env and
-    ``torchrl_domino.analyze``, and they change only when the trainer calls :meth:`update`, between
+    ``torchrl_domino.analysis.analyze``, and they change only when the trainer calls :meth:`update`, between
     iterations, never during a rollout.
 
     Before the first :meth:`update` it is the identity (``mean = 0``, ``std = 1``).

@@ -25,8 +25,6 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 
 from torchrl_domino import keys
-from torchrl_domino._checks import check_positive_ints
-from torchrl_domino.compute_dtype import module_device, resolve_compute_dtype
 from torchrl_domino.modules import ContextEncoder, ContextualDynamics, encode_context
 from torchrl_domino.planners.optimizer import (
     PlanResult,
@@ -43,6 +41,8 @@ from torchrl_domino.planners.rollout import (
     rollout_objective,
     select_heads,
 )
+from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.compute_dtype import module_device, resolve_compute_dtype
 
 
 class ContextCEMPlanner(TensorDictModuleBase):
@@ -79,7 +79,7 @@ class ContextCEMPlanner(TensorDictModuleBase):
             history yet. ``False`` plans with the mean of the heads.
         adaptive_window: ``N`` past transitions for the head choice (default: all of ``history``).
         compute_dtype: the rollouts' matmul dtype: ``"auto"`` (bfloat16 where the dynamics' device runs
-            it natively, else float32: :mod:`torchrl_domino.compute_dtype`), ``"bfloat16"`` /
+            it natively, else float32: :mod:`torchrl_domino.utils.compute_dtype`), ``"bfloat16"`` /
             ``torch.bfloat16`` (autocast; emulated and much slower on a CPU without AVX512-BF16 or AMX,
             which warns once), ``"float32"`` or ``None`` (the model's float32). The choice and its reason
             are :attr:`compute_choice`.

@@ -30,7 +30,6 @@ from hydra.utils import get_class
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException, ValidationError
 
-from torchrl_domino.compute_dtype import check_compute_dtype
 from torchrl_domino.data.shared_factors import check_positives, check_shared_factor_space
 from torchrl_domino.objectives.cross_estimators import check_cross_estimator, check_cross_weight
 from torchrl_domino.objectives.infonce import check_negatives
@@ -49,6 +48,7 @@ from torchrl_domino.training.envs import (
 )
 from torchrl_domino.training.official_budget import official_episode_len, official_mass_scales
 from torchrl_domino.training.ppo import paper_ppo_frames
+from torchrl_domino.utils.compute_dtype import check_compute_dtype
 
 RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
 CONFIG_NAME = "config"

@@ -11,9 +11,9 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 
-from torchrl_domino.compute_dtype import ComputeDtype, module_device, resolve_compute_dtype
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.training.weight_decay import check_weight_decays, layer_decay_groups
+from torchrl_domino.utils.compute_dtype import ComputeDtype, module_device, resolve_compute_dtype
 
 
 class NonFiniteLossError(RuntimeError):
@@ -46,7 +46,7 @@ class ContextModelUpdater:
             autocast: about twice the speed on CPUs with bf16 matmuls for the flat encoder
             (docs/performance.md), emulated and many times slower on a CPU without them (one warning).
             ``"auto"``: bfloat16 only where the model's device runs it natively
-            (:mod:`torchrl_domino.compute_dtype`). The parameters, the optimizer state and the losses'
+            (:mod:`torchrl_domino.utils.compute_dtype`). The parameters, the optimizer state and the losses'
             math (the InfoNCE critics, the Gaussian NLL) stay in float32. ``None`` or ``"float32"``:
             the model's float32. The choice and its reason are :attr:`compute_choice`.
         dynamics_weight_decays, encoder_weight_decays: per-layer L2 coefficients on the weights of the

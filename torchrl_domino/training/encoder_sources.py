@@ -17,7 +17,6 @@ from torch import nn
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel
@@ -30,6 +29,7 @@ from torchrl_domino.training.collection import (
 from torchrl_domino.training.context_updater import ContextModelUpdater
 from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
 from torchrl_domino.training.normalizers import fit_normalizers
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 def encoder_source(cfg: DictConfig) -> str:

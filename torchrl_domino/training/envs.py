@@ -22,8 +22,8 @@ from torchrl.envs import Compose, DoubleToFloat, GymEnv, GymWrapper, Transformed
 import domino_envs
 from domino_envs import ConfounderSpace
 from domino_envs.mujoco_confounded import MASS_AND_INERTIA, check_mass_scales
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 def _domino_transforms(

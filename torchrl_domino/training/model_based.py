@@ -238,7 +238,8 @@ class ModelBasedTrainer(Trainer):
         }
 
     def load_modules(self, modules: dict[str, dict[str, Any]]) -> None:
-        """Loads a checkpoint's ``"modules"`` only: what ``python -m torchrl_domino.analyze`` needs."""
+        """Loads a checkpoint's ``"modules"`` only: what ``python -m torchrl_domino.analysis.analyze``
+        needs."""
         for name, module in self._modules().items():
             module.load_state_dict(modules[name])
 

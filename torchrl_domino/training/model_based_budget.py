@@ -6,9 +6,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.training.collection import check_contrastive_collection
 from torchrl_domino.training.envs import DominoEnvFactory
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 def check_model_based_budget(

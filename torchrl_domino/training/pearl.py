@@ -35,7 +35,6 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.data.setting_replay import SettingReplay
 from torchrl_domino.modules import make_actor
 from torchrl_domino.modules.pearl_context import make_pearl_inference, make_pearl_qvalue
@@ -49,6 +48,7 @@ from torchrl_domino.training.run_logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import PEARLPosterior
 from torchrl_domino.transitions import transition_dim
+from torchrl_domino.utils.checks import check_positive_ints
 
 
 @dataclass

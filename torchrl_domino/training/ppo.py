@@ -30,7 +30,6 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.modules import (
     ContextEncoder,
     context_shape,
@@ -56,6 +55,7 @@ from torchrl_domino.training.return_scaling import ReturnScaler
 from torchrl_domino.training.run_logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import ContextTransform
+from torchrl_domino.utils.checks import check_positive_ints
 
 PPO_LOSSES = ("klpen", "clip")
 
@@ -228,7 +228,7 @@ class PPOTrainer(Trainer):
 
     def with_context(self, env: EnvBase) -> EnvBase:
         """``env`` with the frozen encoder's ``ContextTransform`` on top (what the actor reads), or
-        ``env`` itself for plain PPO: how ``python -m torchrl_domino.analyze`` runs the policy."""
+        ``env`` itself for plain PPO: how ``python -m torchrl_domino.analysis.analyze`` runs the policy."""
         return self._with_context(env)
 
     def load_policy(self, state: dict[str, Any]) -> None:

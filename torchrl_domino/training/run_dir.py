@@ -41,7 +41,7 @@ RUN_FILES = (
     "csv",
     "wandb",
     WANDB_RUN_ID_FILE,
-    "analysis",  # python -m torchrl_domino.analyze's figures
+    "analysis",  # python -m torchrl_domino.analysis.analyze's figures
 )
 
 

@@ -14,10 +14,10 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.keys import ACTION, OBSERVATION, TRAJ_IDS
 from torchrl_domino.transforms.history_ops import flatten_event
 from torchrl_domino.transitions import history_slots, transitions
+from torchrl_domino.utils.checks import check_positive_ints
 
 __all__ = ["rebuild_history"]
 

@@ -29,10 +29,10 @@ from torch import Tensor
 from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import Transform
 
-from torchrl_domino._checks import check_positive_ints
 from torchrl_domino.keys import ACTION, HISTORY, HISTORY_MASK, OBSERVATION
 from torchrl_domino.transforms.history_ops import append_transition_numpy, flatten_event
 from torchrl_domino.transitions import transition_dim, transition_parts
+from torchrl_domino.utils.checks import check_positive_ints
 
 __all__ = ["HistoryStack"]
 

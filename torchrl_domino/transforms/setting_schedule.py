@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from domino_envs import SPLITS, ConfounderSpace, Setting
-from torchrl_domino._checks import check_positive_ints
+from torchrl_domino.utils.checks import check_positive_ints
 
 __all__ = ["check_shard", "check_split", "draw_schedule", "shard_indices"]
 

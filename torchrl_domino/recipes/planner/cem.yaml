@@ -21,4 +21,4 @@ keep_best: true        # iCEM only: act on the best sequence seen (false: the fi
 adaptive: true         # pick the head with the lowest error over the recent history (T-MCL)
 adaptive_window: null  # null: the whole history
 compute_dtype: auto    # bf16 where the device runs it natively (AVX512-BF16, AMX, CUDA), else float32;
-                       # bfloat16 / float32 force one (torchrl_domino.compute_dtype, docs/performance.md)
+                       # bfloat16 / float32 force one (torchrl_domino.utils.compute_dtype, docs/performance.md)

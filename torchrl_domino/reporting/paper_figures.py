@@ -1,7 +1,7 @@
 """The paper's model-free figures (Tables 1 and 2 of the NeurIPS 2022 paper): train / test return,
 mean ± std over 5 seeds, at its budget (0.5M steps on CartPole and Pendulum, 5M on the MuJoCo envs).
 
-``python -m torchrl_domino.report`` prints them beside our ``budget=paper`` PPO and PEARL rows. The
+``python -m torchrl_domino.reporting.report`` prints them beside our ``budget=paper`` PPO and PEARL rows. The
 paper gives the model-based results only as figures, so there is no such table for them; its text
 claims about 1.5× T-MCL's test return on HalfCheetah-m-d and about 2.6× on CrippledAnt-m-d.
 """

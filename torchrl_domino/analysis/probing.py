@@ -4,9 +4,9 @@ A probe is a ridge regression from a context (one head, or all heads flattened) 
 confounders, fitted on the contexts of training episodes and scored (R², per confounder) on held-out
 episodes. It is how the learning test checks that the encoder learned something, and how
 ``benchmarks/disentanglement.py`` measures which head tracks which confounder (the paper's claim that
-each disentangled context vector follows one confounder, Sec. 5.4). ``python -m torchrl_domino.analyze``
-draws the same per-head matrix for a trained run, scored on settings the probe never saw
-(:func:`leave_one_group_out_r2`).
+each disentangled context vector follows one confounder, Sec. 5.4). ``python -m
+torchrl_domino.analysis.analyze`` draws the same per-head matrix for a trained run, scored on settings
+the probe never saw (:func:`leave_one_group_out_r2`).
 
 The helpers also cover the experiment around the probe: collect random-action episodes through the
 project's own pipeline (``GymEnv`` + ``ConfounderSampler``, a TorchRL ``Collector``, a replay buffer),

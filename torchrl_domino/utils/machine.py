@@ -4,7 +4,7 @@ The machines this project runs on are not one CPU generation: some have AVX-512 
 instructions (AVX512-BF16 or AMX), others AVX2 only, where torch emulates a bf16 matmul about 55× slower
 than float32. So every timing carries the machine it came from (:func:`machine_info` into
 ``results.json``, :func:`machine_header` atop every benchmark), and ``compute_dtype=auto``
-(:mod:`torchrl_domino.compute_dtype`) asks :func:`bf16_support` whether bf16 pays here.
+(:mod:`torchrl_domino.utils.compute_dtype`) asks :func:`bf16_support` whether bf16 pays here.
 
 :func:`bf16_support` trusts no flag alone: the CPU's flags say what the silicon has, not what torch's
 kernels use (``ONEDNN_MAX_CPU_ISA`` or a hypervisor can hide it), so a yes is confirmed by timing one

@@ -1,4 +1,5 @@
-"""``python -m torchrl_domino.report <dir> [...]``: the mean ± std tables and learning curves of many runs.
+"""``python -m torchrl_domino.reporting.report <dir> [...]``: the mean ± std tables and learning curves of
+many runs.
 
 It reads every run summary under the directories it is given: the ``results.json`` of each run of a
 multirun (``multirun/<overrides>/results.json``), or the committed copies under ``results/``
@@ -6,12 +7,12 @@ multirun (``multirun/<overrides>/results.json``), or the committed copies under 
 ran (its ``choices`` and ``overrides``), so where a file lies does not matter. Runs that differ only in
 their seed make one row; any other override (``encoder=mlp``, ``loss.cross_estimator=paper``) makes a
 row of its own, named in brackets. A model-free table at ``budget=paper`` ends with the paper's own
-train / test figure for each row (Tables 1-2, :mod:`torchrl_domino.paper_figures`).
+train / test figure for each row (Tables 1-2, :mod:`torchrl_domino.reporting.paper_figures`).
 
-    python -m torchrl_domino.report multirun                       # a sweep's tables, and its curves
-    python -m torchrl_domino.report results/mb_medium --no-figures
-    python -m torchrl_domino.report --update docs/results.md       # regenerate the tables in the docs
-    python -m torchrl_domino.report --check docs/results.md        # exit 1 if a table there is stale
+    python -m torchrl_domino.reporting.report multirun                  # a sweep's tables, and its curves
+    python -m torchrl_domino.reporting.report results/mb_medium --no-figures
+    python -m torchrl_domino.reporting.report --update docs/results.md  # regenerate the tables in the docs
+    python -m torchrl_domino.reporting.report --check docs/results.md   # exit 1 if a table there is stale
 
 In a markdown file, a table the report owns sits between ``<!-- report: <dir> [<dir> ...] -->`` and
 ``<!-- /report -->``; ``--update`` rewrites each such block from its directories (relative to the
@@ -31,10 +32,17 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from torchrl_domino.comparisons import SIGNIFICANCE, format_comparisons, format_per_seed, welch
-from torchrl_domino.markdown_tables import captioned_table, mean_std
-from torchrl_domino.paper_figures import model_free_figure
-from torchrl_domino.run_summaries import ENV_ORDER, LABELS, NO_ADAPT, RunSummary, find_runs, read_summary
+from torchrl_domino.reporting.comparisons import SIGNIFICANCE, format_comparisons, format_per_seed, welch
+from torchrl_domino.reporting.markdown_tables import captioned_table, mean_std
+from torchrl_domino.reporting.paper_figures import model_free_figure
+from torchrl_domino.reporting.run_summaries import (
+    ENV_ORDER,
+    LABELS,
+    NO_ADAPT,
+    RunSummary,
+    find_runs,
+    read_summary,
+)
 
 __all__ = ["find_runs", "main", "mean_std", "plot_curves", "read_summary", "report", "update_document"]
 
@@ -130,7 +138,7 @@ def format_table(algo: str, rows: dict[tuple, list[RunSummary]], budget: str | N
     """A markdown table: mean ± std over the seeds of each (env, method) of one algo and budget.
 
     A model-free table at ``budget="paper"`` gets the paper's own train / test figure of each row
-    (Tables 1-2, :mod:`torchrl_domino.paper_figures`) as its last column.
+    (Tables 1-2, :mod:`torchrl_domino.reporting.paper_figures`) as its last column.
 
     A table whose runs come from more than one machine (:attr:`RunSummary.machine`; a summary older than
     the machine record counts as ``unrecorded``) gets a ``machine`` column, and a row whose seeds ran
@@ -245,7 +253,8 @@ def _view(view: str, algo: str, budget: str, rows: dict[tuple, list[RunSummary]]
 
 def report(runs: Sequence[RunSummary], views: Sequence[str] = ("tables",)) -> str:
     """The ``views`` of ``runs`` (``tables``: the mean ± std tables; ``per-seed``, ``comparisons``:
-    :mod:`torchrl_domino.comparisons`): one of each per (algo, budget), titled when there are several."""
+    :mod:`torchrl_domino.reporting.comparisons`): one of each per (algo, budget), titled when there are
+    several."""
     tables = grouped(runs)
     parts = [_view(view, algo, budget, rows) for (algo, budget), rows in tables.items() for view in views]
     if len(tables) == 1:
@@ -335,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--comparisons",
         action="store_true",
-        help="also the claimed pairs' gaps of means with Welch's p (torchrl_domino.comparisons)",
+        help="also the claimed pairs' gaps of means with Welch's p (torchrl_domino.reporting.comparisons)",
     )
     parser.add_argument(
         "--update", type=Path, metavar="MARKDOWN", help="regenerate the report blocks of a file"

@@ -1,5 +1,5 @@
 """The report's markdown: a figure over seeds as ``mean ± std``, and a captioned table with a column per
-metric (``python -m torchrl_domino.report`` and :mod:`torchrl_domino.comparisons`)."""
+metric (``python -m torchrl_domino.reporting.report`` and :mod:`torchrl_domino.reporting.comparisons`)."""
 
 from __future__ import annotations
 

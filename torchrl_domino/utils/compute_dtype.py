@@ -2,7 +2,7 @@
 ``float32``, resolved against the device that runs them.
 
 ``auto`` (the recipes' default) is bfloat16 only where the device runs it natively (CUDA with bf16; a
-CPU with AVX512-BF16 or AMX, confirmed by a timed matmul: :func:`torchrl_domino.machine.bf16_support`),
+CPU with AVX512-BF16 or AMX, confirmed by a timed matmul: :func:`torchrl_domino.utils.machine.bf16_support`),
 and float32 everywhere else: on a CPU with AVX2 only, bf16 is emulated and a matmul runs ~55× slower.
 An explicit ``bfloat16`` is kept, with one warning line per process where it is emulated.
 
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_domino.machine import bf16_support
+from torchrl_domino.utils.machine import bf16_support
 
 log = logging.getLogger("torchrl_domino")
 

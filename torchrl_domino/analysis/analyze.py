@@ -1,4 +1,4 @@
-"""``python -m torchrl_domino.analyze <run_dir>``: what a run's context learned, in PNGs.
+"""``python -m torchrl_domino.analysis.analyze <run_dir>``: what a run's context learned, in PNGs.
 
 Loads the run's final checkpoint (the trainer its ``.hydra/config.yaml`` builds), collects held-out
 episodes in train and test settings with the run's own policy, and writes into ``<run_dir>/analysis/``
@@ -9,9 +9,9 @@ docs/analysis.md.
 
 Examples::
 
-    python -m torchrl_domino.analyze runs/2025-01-01/12-00-00_domino_pendulum_m_l_s0
-    python -m torchrl_domino.analyze <run_dir> --episodes-per-setting 4 --no-tsne --out /tmp/figures
-    python -m torchrl_domino.analyze <run_dir> --policy random --no-wandb
+    python -m torchrl_domino.analysis.analyze runs/2025-01-01/12-00-00_domino_pendulum_m_l_s0
+    python -m torchrl_domino.analysis.analyze <run_dir> --episodes-per-setting 4 --no-tsne --out /tmp/figures
+    python -m torchrl_domino.analysis.analyze <run_dir> --policy random --no-wandb
 """
 
 from __future__ import annotations
@@ -36,10 +36,10 @@ def count_or_all(text: str) -> int | None:
 
 
 def parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m torchrl_domino.analyze``."""
+    """The command line of ``python -m torchrl_domino.analysis.analyze``."""
     defaults = AnalysisOptions()
     p = argparse.ArgumentParser(
-        prog="python -m torchrl_domino.analyze",
+        prog="python -m torchrl_domino.analysis.analyze",
         description="Figures of a run's contexts, probes, per-setting errors and learning curves.",
     )
     p.add_argument("run_dir", help="a run directory written by python -m torchrl_domino.train")

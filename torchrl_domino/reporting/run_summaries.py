@@ -1,6 +1,6 @@
 """Run summaries: a finished run's ``results.json`` (or its committed copy, ``seed<k>.json``) read into a
 :class:`RunSummary` that knows its place in a grid (algo, budget, env, method, variant, seed) from the
-choices and overrides it records, not from where the file lies. ``python -m torchrl_domino.report``
+choices and overrides it records, not from where the file lies. ``python -m torchrl_domino.reporting.report``
 tables them; ``benchmarks/sweep.py`` finds which runs of a grid have finished."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from torchrl_domino.machine import machine_label
 from torchrl_domino.training.config_checks import GROUPS
+from torchrl_domino.utils.machine import machine_label
 
 # The paper's names of the methods, in the order rows are listed.
 LABELS = {

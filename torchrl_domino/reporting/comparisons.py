@@ -8,7 +8,7 @@ freedom) is that measure: ``p`` is the two-sided probability of a gap at least t
 methods that are alike. These tables give the figures that ``docs/results.md`` states its verdicts on
 ("holds", "does not hold", "within noise"), regenerated from the committed summaries:
 
-    python -m torchrl_domino.report results/ppo_paper --per-seed --comparisons --no-figures
+    python -m torchrl_domino.reporting.report results/ppo_paper --per-seed --comparisons --no-figures
 
 A document block ``<!-- report --comparisons: <dir> ... -->`` (or ``--per-seed``) holds one of them.
 """
@@ -21,8 +21,8 @@ from collections.abc import Sequence
 
 from scipy import stats
 
-from torchrl_domino.markdown_tables import captioned_table, mean_std
-from torchrl_domino.run_summaries import RunSummary
+from torchrl_domino.reporting.markdown_tables import captioned_table, mean_std
+from torchrl_domino.reporting.run_summaries import RunSummary
 
 __all__ = ["CLAIMED_PAIRS", "format_comparisons", "format_per_seed", "welch"]
 
@@ -79,9 +79,9 @@ def _rows_by_variant(
 def format_comparisons(metrics: Sequence, rows: dict[tuple, list[RunSummary]]) -> str:
     """A markdown table, a row per env, variant and :data:`CLAIMED_PAIRS` pair that both have rows of
     (the same variant overrides on both sides): per column of ``metrics`` (the report's
-    :class:`~torchrl_domino.report.Metric` s), the first method's mean over seeds minus the second's,
-    the ratio of the means for returns (the paper's "1.5×"), and Welch's p. Empty when no pair has both
-    rows."""
+    :class:`~torchrl_domino.reporting.report.Metric` s), the first method's mean over seeds minus the
+    second's, the ratio of the means for returns (the paper's "1.5×"), and Welch's p. Empty when no pair
+    has both rows."""
     by_variant = _rows_by_variant(rows)
     lines = []
     for env, variant in dict.fromkeys((env, variant) for env, variant, _ in by_variant):

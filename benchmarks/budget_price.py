@@ -35,7 +35,7 @@ from omegaconf import DictConfig
 from torchrl_domino.analysis.budget_price import BudgetCounts, budget_counts
 from torchrl_domino.analysis.probing import collect_random_episodes
 from torchrl_domino.train import build_trainer
-from torchrl_domino.training.config_checks import ConfigError, compose_config, group_options
+from torchrl_domino.training.config.checks import ConfigError, compose_config, group_options
 from torchrl_domino.training.envs import evaluation_settings
 from torchrl_domino.training.normalizers import fit_normalizers
 from torchrl_domino.training.weight_decay import linear_weights

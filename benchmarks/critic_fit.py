@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from torchrl_domino.analysis.loading import load_run
-from torchrl_domino.training.ppo_update import explained_variance
+from torchrl_domino.training.ppo.update import explained_variance
 from torchrl_domino.utils.machine import machine_header
 
 

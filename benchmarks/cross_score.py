@@ -41,7 +41,7 @@ from torchrl_domino.analysis.loading import (
     planner_overrides,
     run_names,
 )
-from torchrl_domino.training.checkpoint import CheckpointError
+from torchrl_domino.training.run.checkpoint import CheckpointError
 from torchrl_domino.utils.machine import machine_header, machine_info
 
 SPLITS = ("train", "test")

@@ -88,10 +88,10 @@ from torchrl_domino.objectives.cross_estimators import check_cross_estimator
 from torchrl_domino.objectives.infonce import check_negatives
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.training import fit_normalizers
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.envs import env_info
 from torchrl_domino.training.evaluation import prediction_errors
-from torchrl_domino.training.provenance import source_commit
+from torchrl_domino.training.run.provenance import source_commit
 from torchrl_domino.transforms import rebuild_history
 from torchrl_domino.utils.machine import machine_header, machine_info
 

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from torchrl_domino.analysis.oracle_margin import CEILING_OF, CELLS, margin_rows, margin_table, with_table
-from torchrl_domino.training.config_checks import group_options
+from torchrl_domino.training.config.checks import group_options
 from torchrl_domino.utils.machine import machine_header
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -58,8 +58,8 @@ from torchrl_domino import keys
 from torchrl_domino.modules.pearl_context import MIN_VARIANCE
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import PEARLTrainer
-from torchrl_domino.training.config_checks import compose_config
-from torchrl_domino.training.pearl_collection import episodes_for, initial_pool_steps
+from torchrl_domino.training.config.checks import compose_config
+from torchrl_domino.training.pearl.collection import episodes_for, initial_pool_steps
 from torchrl_domino.utils.machine import machine_header
 
 Layers = list[tuple[Tensor, Tensor]]

@@ -40,7 +40,7 @@ from torchrl_domino.analysis.plan_ranking import (
     rank_plans,
     summarize,
 )
-from torchrl_domino.training.checkpoint import CheckpointError
+from torchrl_domino.training.run.checkpoint import CheckpointError
 from torchrl_domino.utils.machine import machine_header, machine_info
 
 

@@ -45,9 +45,10 @@ from torchrl_domino.analysis.collecting import choose_settings
 from torchrl_domino.analysis.loading import AnalysisError
 from torchrl_domino.analysis.planner_ceiling import CEMSettings, ceiling_episode, make_mujoco_env
 from torchrl_domino.analysis.simulator import SCORERS, rollout_scorable
-from torchrl_domino.training.config_checks import RECIPES_DIR, compose_config, group_options
-from torchrl_domino.training.model_based_budget import evaluation_plan
-from torchrl_domino.training.provenance import source_commit
+from torchrl_domino.training.config.checks import compose_config, group_options
+from torchrl_domino.training.config.groups import RECIPES_DIR
+from torchrl_domino.training.model_based.budget import evaluation_plan
+from torchrl_domino.training.run.provenance import source_commit
 from torchrl_domino.utils.checks import check_positive_ints
 from torchrl_domino.utils.machine import machine_header, machine_info
 

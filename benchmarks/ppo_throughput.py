@@ -53,7 +53,7 @@ from torchrl.envs import Compose, ParallelEnv, RewardSum, SerialEnv, Transformed
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import PPOTrainer
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.envs import make_env
 from torchrl_domino.transforms import ContextTransform
 from torchrl_domino.transitions import transitions_into

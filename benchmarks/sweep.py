@@ -28,8 +28,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from torchrl_domino.reporting.report import find_runs, report
-from torchrl_domino.training.config_checks import CONFIG_NAME, RECIPES_DIR
-from torchrl_domino.training.run_dir import multirun_subdir
+from torchrl_domino.training.config.groups import CONFIG_NAME, RECIPES_DIR
+from torchrl_domino.training.run.run_dir import multirun_subdir
 from torchrl_domino.utils.machine import machine_header
 
 ROOT = Path(__file__).resolve().parents[1]

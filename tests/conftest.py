@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import math
 import os
+import pickletools
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -183,6 +185,31 @@ def _untimed_history(summary: dict) -> list[dict]:
 def untimed_history() -> Callable[[dict], list[dict]]:
     """``untimed_history(summary)``: a ``results.json``'s history less its ``time/...`` scalars."""
     return _untimed_history
+
+
+def _package_globals_pickled(path: Path) -> set[str]:
+    """The ``module.name`` of every global that a checkpoint's pickle names (the classes and functions
+    ``torch.load(weights_only=False)`` would import) that lives in ``torchrl_domino``."""
+    with zipfile.ZipFile(path) as archive:
+        (name,) = [n for n in archive.namelist() if n.endswith("data.pkl")]
+        data = archive.read(name)
+    found, strings = set(), []
+    for opcode, arg, _ in pickletools.genops(data):
+        if opcode.name in ("SHORT_BINUNICODE", "BINUNICODE", "BINUNICODE8", "UNICODE"):
+            strings.append(arg)
+        elif opcode.name == "GLOBAL":
+            found.add(arg.replace(" ", "."))
+        elif opcode.name == "STACK_GLOBAL":
+            found.add(f"{strings[-2]}.{strings[-1]}")
+    return {g for g in found if g.split(".")[0] == "torchrl_domino"}
+
+
+@pytest.fixture(scope="session")
+def package_globals_pickled() -> Callable[[Path], set[str]]:
+    """``package_globals_pickled(checkpoint)``: the ``torchrl_domino`` classes its pickle names. Empty for
+    every trainer's checkpoint (plain containers, tensors, tensordicts, arrays), so moving a module never
+    breaks loading an old checkpoint."""
+    return _package_globals_pickled
 
 
 # ------------------------------------------------------------------ hand-made loss batches

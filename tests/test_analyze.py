@@ -192,7 +192,7 @@ def test_bad_input_gets_a_one_line_error_naming_the_value(wandb_run, tmp_path):
     )
     (no_checkpoint / "checkpoints").mkdir()
     (no_checkpoint / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
-    corrupt = bad([str(no_checkpoint)])  # one line that names the file (training/checkpoint.py's wording)
+    corrupt = bad([str(no_checkpoint)])  # one line that names the file (training/run/checkpoint.py's wording)
     assert str(no_checkpoint / "checkpoints" / "last.pt") in corrupt and "unreadable" in corrupt
     out = tmp_path / "out"
     assert bad([str(wandb_run), "--episodes-per-setting", "0", "--out", str(out)]) == (

@@ -45,7 +45,7 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
 def test_the_benchmark_summarises_the_encoder_the_recipes_default_to():
     from identifiability import DEFAULT_ENCODER
 
-    from torchrl_domino.training.config_checks import compose_config
+    from torchrl_domino.training.config.checks import compose_config
 
     assert compose_config(["logger=none"]).encoder.architecture == DEFAULT_ENCODER
 

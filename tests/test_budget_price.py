@@ -4,7 +4,7 @@ import math
 
 from torchrl_domino.analysis.budget_price import budget_counts, gradient_steps, linear_flops
 from torchrl_domino.planners.optimizer import icem_evaluations
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 
 HALFCHEETAH_SHAPES = [(43, 200), (200, 200), (200, 200), (200, 200), (200, 102)]  # oracle context: 2 × 10
 

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 from omegaconf import OmegaConf
 
-from torchrl_domino.training.config_checks import ConfigError, compose_config, group_options
+from torchrl_domino.training.config.checks import ConfigError, compose_config, group_options
 
 TYPED_GROUPS = ("env", "encoder", "dynamics", "loss", "planner", "algo", "logger")
 

@@ -16,7 +16,7 @@ from torchrl_domino.objectives import build_context_model
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import ContextModelUpdater, fit_normalizers
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.envs import env_info
 
 PENDULUM = "domino_envs/Pendulum-m-l-v0"

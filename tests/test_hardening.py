@@ -25,8 +25,8 @@ from omegaconf import OmegaConf
 import domino_envs
 import torchrl_domino.train as train
 from torchrl_domino.training import CheckpointError, load_checkpoint
-from torchrl_domino.training.checkpoint import save_checkpoint
-from torchrl_domino.training.run_dir import LOCK_FILE, RUN_FILES, RunDirInUseError, RunLock, lock_run_dir
+from torchrl_domino.training.run.checkpoint import save_checkpoint
+from torchrl_domino.training.run.run_dir import LOCK_FILE, RUN_FILES, RunDirInUseError, RunLock, lock_run_dir
 
 SMOKE = ["budget=smoke", "logger=csv", "progress=false"]
 
@@ -125,7 +125,7 @@ def test_a_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
 HOLD_LOCK = textwrap.dedent(
     """
     import sys, time
-    from torchrl_domino.training.run_dir import lock_run_dir
+    from torchrl_domino.training.run.run_dir import lock_run_dir
     lock_run_dir(sys.argv[1])
     print("locked", flush=True)
     time.sleep(600)

@@ -20,7 +20,7 @@ from domino_envs.confounders import MUJOCO_TEST, MUJOCO_TRAIN
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.train import build_trainer, main
 from torchrl_domino.training import DominoEnvFactory, make_env
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 
 ENVS = ("Walker2d-v5", "InvertedDoublePendulum-v5")
 HALF_CHEETAH = "domino_envs/HalfCheetah-m-d-v0"

@@ -13,7 +13,7 @@ import pytest
 from hydra.utils import instantiate
 
 import domino_envs
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.envs import DominoEnvFactory
 
 HALF_CHEETAH = "domino_envs/HalfCheetah-m-d-v0"

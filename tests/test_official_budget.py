@@ -2,8 +2,8 @@
 
 import pytest
 
-from torchrl_domino.training.config_checks import compose_config
-from torchrl_domino.training.official_budget import OFFICIAL_ENVS, official_env_budget
+from torchrl_domino.training.config.checks import compose_config
+from torchrl_domino.training.config.official_budget import OFFICIAL_ENVS, official_env_budget
 
 OFFICIAL_DYNAMICS_DECAYS = [2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4]  # run_domino.py weight_decays
 OFFICIAL_CONTEXT_DECAYS = [2.5e-5, 5e-5, 7.5e-5]  # context_weight_decays

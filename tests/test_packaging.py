@@ -7,7 +7,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from torchrl_domino.training.config_checks import GROUPS, RECIPES_DIR
+from torchrl_domino.training.config.groups import GROUPS, RECIPES_DIR
 
 
 def test_the_wheel_holds_every_recipe_file(tmp_path):

@@ -26,7 +26,7 @@ from torchrl_domino.modules.pearl_context import (
 from torchrl_domino.objectives import PEARLLoss
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import checkpoint_path, make_env
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.transforms import PEARLPosterior
 from torchrl_domino.transitions import transitions
 
@@ -158,7 +158,7 @@ def test_the_setting_replay_samples_within_a_setting_and_round_trips():
 def test_the_pearl_recipe_composes_with_every_env_at_the_ppo_rows_budget():
     import gymnasium as gym
 
-    from torchrl_domino.training.config_checks import group_options
+    from torchrl_domino.training.config.checks import group_options
 
     for env in group_options("env"):
         cfg = compose_config(["recipe=pearl", f"env={env}"])
@@ -226,9 +226,12 @@ def test_a_killed_pearl_run_resumes_to_the_state_of_an_uninterrupted_one(
     assert_same_state(untimed_history(resumed), untimed_history(reference), "history")
 
 
-def test_the_entry_point_writes_results_that_the_report_tables_beside_ppo(tmp_path, run_train):
+def test_the_entry_point_writes_results_that_the_report_tables_beside_ppo(
+    tmp_path, run_train, package_globals_pickled
+):
     run_dir = tmp_path / "run"
     run_train("recipe=pearl", "budget=smoke", "logger=none", "progress=false", f"hydra.run.dir={run_dir}")
+    assert package_globals_pickled(checkpoint_path(run_dir)) == set()  # loads whatever module moves
     summary = json.loads((run_dir / "results.json").read_text())
     assert summary["algo"] == "pearl" and summary["history"][-1]["frames"] == summary["frames"]
     from torchrl_domino.reporting.report import find_runs, report

@@ -16,9 +16,9 @@ from torchrl.data import Bounded
 from torchrl_domino.modules import make_actor
 from torchrl_domino.train import build_trainer
 from torchrl_domino.training import NonFiniteLossError, PPOTrainer, checkpoint_path
-from torchrl_domino.training.config_checks import compose_config, group_options
-from torchrl_domino.training.encoder_sources import load_encoder_from_run
-from torchrl_domino.training.ppo_update import minibatch_buffer, minibatch_passes
+from torchrl_domino.training.config.checks import compose_config, group_options
+from torchrl_domino.training.ppo.encoder_sources import load_encoder_from_run
+from torchrl_domino.training.ppo.update import minibatch_buffer, minibatch_passes
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def model_based_run(tmp_path_factory, run_train, smoke) -> Path:
     ],
 )
 def test_a_smoke_ppo_run_with_each_encoder_source(
-    overrides, label, model_based_run, tmp_path, smoke, run_train
+    overrides, label, model_based_run, tmp_path, smoke, run_train, package_globals_pickled
 ):
     if not overrides:
         overrides = ["recipe=ppo_mino", f"encoder={model_based_run}"]
@@ -52,6 +52,7 @@ def test_a_smoke_ppo_run_with_each_encoder_source(
     summary = json.loads((run_dir / "results.json").read_text())
     assert (summary["frames"], summary["updates"]) == (160, 4)  # 4 updates of 2 envs x 20 steps
     assert [entry["frames"] for entry in summary["history"]] == [40, 120, 160]
+    assert package_globals_pickled(checkpoint_path(run_dir)) == set()  # loads whatever module moves
 
 
 def test_an_encoder_from_another_env_is_refused(model_based_run, tmp_path, smoke, train_command):

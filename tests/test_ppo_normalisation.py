@@ -11,8 +11,8 @@ from torchrl.data import Bounded
 from torchrl_domino.modules import RunningNormalizer, make_actor, make_critic, update_input_norms
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.train import build_trainer
-from torchrl_domino.training.config_checks import compose_config
-from torchrl_domino.training.return_scaling import ReturnScaler
+from torchrl_domino.training.config.checks import compose_config
+from torchrl_domino.training.ppo.return_scaling import ReturnScaler
 
 
 def test_merged_batches_give_the_statistics_of_all_rows_at_once():

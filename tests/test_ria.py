@@ -11,7 +11,7 @@ import torch
 from torchrl_domino.objectives import RelationalInterventionLoss, build_context_model
 from torchrl_domino.objectives.relational import intervention_distance, relation_targets, relational_bce
 from torchrl_domino.training import ContextModelUpdater, load_checkpoint
-from torchrl_domino.training.config_checks import compose_config
+from torchrl_domino.training.config.checks import compose_config
 
 OBS, ACT = 3, 1  # the sizes of make_batch's batches
 MODEL_BASED_METHODS = ("domino", "mino", "tmcl", "cadm", "none", "oracle", "ria")

@@ -16,7 +16,7 @@ from torchrl_domino.data import positive_other_episode
 from torchrl_domino.data.shared_factors import check_shared_factor_space
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
 from torchrl_domino.objectives import DecomposedInfoNCELoss, build_context_model
-from torchrl_domino.training.config_checks import ConfigError, check_overrides
+from torchrl_domino.training.config.checks import ConfigError, check_overrides
 
 # A 3 × 2 grid of settings (u_0 in {0, 1, 2}, u_1 in {5, 7}), two trajectories each.
 GRID = list(itertools.product((0.0, 1.0, 2.0), (5.0, 7.0)))

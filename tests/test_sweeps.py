@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_domino.reporting.report import find_runs, report
-from torchrl_domino.training.config_checks import ConfigError, check_sweep
+from torchrl_domino.training.config.checks import ConfigError, check_sweep
 
 SWEEP = ["-m", "budget=smoke", "logger=csv", "progress=false"]
 

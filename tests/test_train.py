@@ -20,8 +20,8 @@ from torchrl_domino.planners import icem_optimize
 from torchrl_domino.train import build_trainer, main
 from torchrl_domino.training import DominoEnvFactory, NonFiniteLossError, RunLogger, checkpoint_path
 from torchrl_domino.training.collection import IterationCollector
-from torchrl_domino.training.config_checks import ConfigError, compose_config, group_options
-from torchrl_domino.training.logged_history import log_pending
+from torchrl_domino.training.config.checks import ConfigError, compose_config, group_options
+from torchrl_domino.training.run.logged_history import log_pending
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,9 @@ def smoke_run(tmp_path_factory, run_train, smoke) -> tuple[Path, subprocess.Comp
     return run_dir, run_train(*smoke, f"hydra.run.dir={run_dir}")
 
 
-def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_steps):
+def test_smoke_run_prints_the_table_and_fills_the_run_dir(
+    smoke_run, smoke, csv_steps, package_globals_pickled
+):
     run_dir, done = smoke_run
     lines = done.stdout.splitlines()
     assert lines[0] == f"run directory: {run_dir}"  # where the run goes, first and last
@@ -54,6 +56,7 @@ def test_smoke_run_prints_the_table_and_fills_the_run_dir(smoke_run, smoke, csv_
     assert {"cpu_model", "torch_threads", "gpu"} <= set(summary["machine"])
     assert summary["compute_dtype"]["planner"] == dtype.split("planner ", 1)[1].split(";")[0]
     assert (run_dir / ".hydra" / "config.yaml").is_file() and checkpoint_path(run_dir).is_file()
+    assert package_globals_pickled(checkpoint_path(run_dir)) == set()  # loads whatever module moves
     assert csv_steps(run_dir, "eval/test/return") == [0, 1, 2]
     last_scalars = summary["history"][-1]["scalars"]
     assert all(last_scalars[f"time/{phase}"] > 0 for phase in ("collect", "train", "evaluate"))
@@ -393,7 +396,7 @@ def test_hydra_flags_pass_through(tmp_path, train_command):
 def test_a_run_that_finds_a_checkpoint_in_its_hydra_dir_keeps_its_own_hydra_files(tmp_path):
     """A default-named directory can collide (same second, same overrides): run() finds the earlier
     checkpoint after Hydra wrote this run's .hydra/; overwrite=true clears the earlier run's files only."""
-    from torchrl_domino.training.run_dir import HYDRA_FILES, RunDirError, claim_run_dir
+    from torchrl_domino.training.run.run_dir import HYDRA_FILES, RunDirError, claim_run_dir
 
     for name in (".hydra", "checkpoints", "csv"):
         (tmp_path / name).mkdir()

@@ -141,7 +141,7 @@ def test_batched_evaluation_equals_the_settings_one_by_one(tmp_path, smoke):
     """PPO's evaluation (every setting a copy of one vector env, one policy call per step) gives each
     setting the return that an evaluation of that setting alone gives, with that copy's seed."""
     from torchrl_domino.train import build_trainer
-    from torchrl_domino.training.config_checks import compose_config
+    from torchrl_domino.training.config.checks import compose_config
 
     cfg = compose_config(["recipe=ppo_domino", *smoke, "logger=none", "env.episode_len=30"])
     trainer = build_trainer(cfg, tmp_path)

@@ -38,26 +38,24 @@ from hydra.types import RunMode
 from hydra.utils import get_class
 from omegaconf import DictConfig
 
-from torchrl_domino.training.checkpoint import (
-    CheckpointError,
-    check_readable,
-    checkpoint_path,
-    seed_global_rngs,
-)
-from torchrl_domino.training.config_checks import (
-    CONFIG_NAME,
-    GROUPS,
-    RECIPES_DIR,
+from torchrl_domino.training.config.checks import (
     ConfigError,
     check_overrides,
     check_sweep,
     encoder_run_overrides,
 )
+from torchrl_domino.training.config.groups import CONFIG_NAME, GROUPS, RECIPES_DIR
 from torchrl_domino.training.context_updater import NonFiniteLossError
-from torchrl_domino.training.encoder_sources import encoder_source
-from torchrl_domino.training.provenance import source_commit
-from torchrl_domino.training.report import format_table
-from torchrl_domino.training.run_dir import (
+from torchrl_domino.training.evaluation_summary import format_table
+from torchrl_domino.training.ppo.encoder_sources import encoder_source
+from torchrl_domino.training.run.checkpoint import (
+    CheckpointError,
+    check_readable,
+    checkpoint_path,
+    seed_global_rngs,
+)
+from torchrl_domino.training.run.provenance import source_commit
+from torchrl_domino.training.run.run_dir import (
     HYDRA_FILES,
     RunDirError,
     RunLock,

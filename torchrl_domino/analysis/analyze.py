@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 from torchrl_domino.analysis.loading import POLICIES, AnalysisError, check_run_dir
 from torchrl_domino.analysis.pipeline import AnalysisOptions, analyze_run
-from torchrl_domino.training.checkpoint import CheckpointError
+from torchrl_domino.training.run.checkpoint import CheckpointError
 
 
 def count_or_all(text: str) -> int | None:

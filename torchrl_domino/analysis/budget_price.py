@@ -2,7 +2,7 @@
 
 ``benchmarks/budget_price.py`` multiplies these counts by per-call times it measures, for
 docs/performance.md ("The price of budget=official"). Everything here is arithmetic on a composed
-config (``torchrl_domino.training.config_checks.compose_config``) and the dynamics' layer shapes; it runs
+config (``torchrl_domino.training.config.checks.compose_config``) and the dynamics' layer shapes; it runs
 no model.
 
 A **planner call** is one MPC step of ``B`` envs planned together: ``iterations`` CEM rounds of

@@ -22,11 +22,11 @@ from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, RandomPolicy, set_exploration_type
 
-from torchrl_domino.training.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
 from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
 from torchrl_domino.training.evaluation import HeadSelector
-from torchrl_domino.training.model_based import ModelBasedTrainer
-from torchrl_domino.training.ppo import PPOTrainer
+from torchrl_domino.training.model_based.trainer import ModelBasedTrainer
+from torchrl_domino.training.ppo.trainer import PPOTrainer
+from torchrl_domino.training.run.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
 
 CONFIG_FILE = Path(".hydra") / "config.yaml"
 POLICIES = ("run", "random")  # the run's own policy (CEM planner or PPO actor), or random actions

@@ -35,7 +35,7 @@ from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.planners.optimizer import PlanResult
 from torchrl_domino.planners.rollout import model_step, rollout_objective
-from torchrl_domino.training.model_based_steps import build_planner
+from torchrl_domino.training.model_based.steps import build_planner
 
 
 @dataclass(frozen=True)

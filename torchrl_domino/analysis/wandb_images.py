@@ -14,8 +14,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from torchrl_domino.training.run_dir import WANDB_RUN_ID_FILE
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.run.logger import RunLogger
+from torchrl_domino.training.run.run_dir import WANDB_RUN_ID_FILE
 
 PREFIX = "analysis/"
 

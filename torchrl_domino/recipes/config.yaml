@@ -3,7 +3,7 @@
 # value overridden (`algo.epochs=20`), and `recipe=<name>` applies a named recipe (recipe/*.yaml).
 # The groups and their options are documented in docs/recipes.md.
 defaults:
-  - _schema  # the root keys and their types (torchrl_domino/training/config_schema.py)
+  - _schema  # the root keys and their types (torchrl_domino/training/config/schema.py)
   - _self_
   - env: pendulum_m_l
   - encoder: set      # the per-transition, pooled g_phi (docs/components.md); encoder=mlp is the paper's

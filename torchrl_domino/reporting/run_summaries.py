@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from torchrl_domino.training.config_checks import GROUPS
+from torchrl_domino.training.config.groups import GROUPS
 from torchrl_domino.utils.machine import machine_label
 
 # The paper's names of the methods, in the order rows are listed.

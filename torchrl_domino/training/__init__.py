@@ -1,38 +1,51 @@
-"""What the recipes run: env factories, the model-based trainer, evaluation, logging, checkpoints."""
+"""What the recipes run: env factories, the trainers, evaluation, logging, checkpoints.
 
-from torchrl_domino.training.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
-from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
-from torchrl_domino.training.encoder_sources import EncoderPretraining, freeze, load_encoder_from_run
-from torchrl_domino.training.envs import DominoEnvFactory, make_env
-from torchrl_domino.training.evaluation import SettingResult, evaluate_settings, prediction_errors
-from torchrl_domino.training.model_based import ModelBasedTrainer
-from torchrl_domino.training.normalizers import fit_normalizers
-from torchrl_domino.training.pearl import PEARLTrainer
-from torchrl_domino.training.ppo import PPOTrainer
-from torchrl_domino.training.report import format_table, summarize
-from torchrl_domino.training.run_logger import RunLogger
-from torchrl_domino.training.trainer import Trainer
+``model_based/``, ``ppo/`` and ``pearl/`` hold one algorithm each with its helpers, ``config/`` the
+recipes' groups, resolvers, schemas and checks, ``run/`` the run directory, checkpoint and loggers; what
+the trainers share sits here. The names below are imported on first use (PEP 562), so importing a
+light module such as :mod:`torchrl_domino.training.config.groups` builds no trainer.
+"""
 
-__all__ = [
-    "CheckpointError",
-    "ContextModelUpdater",
-    "DominoEnvFactory",
-    "EncoderPretraining",
-    "ModelBasedTrainer",
-    "NonFiniteLossError",
-    "PEARLTrainer",
-    "PPOTrainer",
-    "RunLogger",
-    "SettingResult",
-    "Trainer",
-    "checkpoint_path",
-    "evaluate_settings",
-    "fit_normalizers",
-    "format_table",
-    "freeze",
-    "load_checkpoint",
-    "load_encoder_from_run",
-    "make_env",
-    "prediction_errors",
-    "summarize",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# name -> the module that defines it
+_EXPORTS = {
+    "CheckpointError": "torchrl_domino.training.run.checkpoint",
+    "checkpoint_path": "torchrl_domino.training.run.checkpoint",
+    "load_checkpoint": "torchrl_domino.training.run.checkpoint",
+    "ContextModelUpdater": "torchrl_domino.training.context_updater",
+    "NonFiniteLossError": "torchrl_domino.training.context_updater",
+    "EncoderPretraining": "torchrl_domino.training.ppo.encoder_sources",
+    "freeze": "torchrl_domino.training.ppo.encoder_sources",
+    "load_encoder_from_run": "torchrl_domino.training.ppo.encoder_sources",
+    "DominoEnvFactory": "torchrl_domino.training.envs",
+    "make_env": "torchrl_domino.training.envs",
+    "SettingResult": "torchrl_domino.training.evaluation",
+    "evaluate_settings": "torchrl_domino.training.evaluation",
+    "prediction_errors": "torchrl_domino.training.evaluation",
+    "ModelBasedTrainer": "torchrl_domino.training.model_based.trainer",
+    "fit_normalizers": "torchrl_domino.training.normalizers",
+    "PEARLTrainer": "torchrl_domino.training.pearl.trainer",
+    "PPOTrainer": "torchrl_domino.training.ppo.trainer",
+    "format_table": "torchrl_domino.training.evaluation_summary",
+    "summarize": "torchrl_domino.training.evaluation_summary",
+    "RunLogger": "torchrl_domino.training.run.logger",
+    "Trainer": "torchrl_domino.training.trainer",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value  # once: later lookups find it here
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

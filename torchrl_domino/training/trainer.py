@@ -19,12 +19,12 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_domino.training.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_domino.training.envs import DominoEnvFactory, evaluation_settings
 from torchrl_domino.training.evaluation import SettingResult, evaluate_settings
-from torchrl_domino.training.logged_history import log_pending
-from torchrl_domino.training.report import summarize
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.evaluation_summary import summarize
+from torchrl_domino.training.run.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_domino.training.run.logged_history import log_pending
+from torchrl_domino.training.run.logger import RunLogger
 
 
 class Trainer:

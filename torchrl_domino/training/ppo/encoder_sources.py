@@ -20,7 +20,7 @@ from tqdm import tqdm
 from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder
 from torchrl_domino.objectives import ContextModel
-from torchrl_domino.training.checkpoint import CheckpointError, load_checkpoint
+from torchrl_domino.objectives.from_config import build_context_model_from_config
 from torchrl_domino.training.collection import (
     check_contrastive_collection,
     collect_steps,
@@ -29,6 +29,7 @@ from torchrl_domino.training.collection import (
 from torchrl_domino.training.context_updater import ContextModelUpdater
 from torchrl_domino.training.envs import DominoEnvFactory, EnvInfo
 from torchrl_domino.training.normalizers import fit_normalizers
+from torchrl_domino.training.run.checkpoint import CheckpointError, load_checkpoint
 from torchrl_domino.utils.checks import check_positive_ints
 
 
@@ -36,17 +37,6 @@ def encoder_source(cfg: DictConfig) -> str:
     """Where a recipe's context encoder comes from: ``pretrain`` (trained here: every model-based
     recipe, and PPO's pre-training), ``run`` (a finished model-based run's) or ``none``."""
     return cfg.encoder.get("source", "pretrain") if "_target_" not in cfg.encoder else "pretrain"
-
-
-def build_context_model_from_config(cfg: DictConfig, info: EnvInfo) -> ContextModel:
-    """The ``loss`` preset with the ``encoder`` and ``dynamics`` of ``cfg``, sized for ``info``'s env."""
-    return instantiate(cfg.loss)(
-        obs_dim=info.obs_dim,
-        act_dim=info.act_dim,
-        num_confounders=len(info.confounder_space.names),
-        encoder_factory=instantiate(cfg.encoder, _convert_="all"),
-        dynamics_factory=instantiate(cfg.dynamics, _convert_="all"),
-    )
 
 
 def freeze(module: nn.Module) -> nn.Module:

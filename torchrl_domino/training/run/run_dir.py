@@ -28,7 +28,7 @@ try:
 except ImportError:  # Windows: no advisory file locks; runs go unlocked there
     fcntl = None  # type: ignore[assignment]
 
-from torchrl_domino.training.checkpoint import CHECKPOINT_DIR
+from torchrl_domino.training.run.checkpoint import CHECKPOINT_DIR
 
 WANDB_RUN_ID_FILE = "wandb_run_id"
 # Everything a run writes into its directory: Hydra's config and log, ours, the loggers'.

@@ -2,7 +2,7 @@
 
 Hydra's own messages for a wrong option or key span several lines and arrive after the run directory
 exists; these checks compose the config first (Hydra's compose API, no side effects) and name the value
-and what is allowed. Keys and types are the schemas' (:mod:`torchrl_domino.training.config_schema`):
+and what is allowed. Keys and types are the schemas' (:mod:`torchrl_domino.training.config.schema`):
 OmegaConf refuses an unknown key or a value of the wrong type while Hydra composes, and
 :func:`compose_config` turns its multi-line error into one line, with the recipe's value beside it.
 """
@@ -39,43 +39,13 @@ from torchrl_domino.planners.optimizer import (
     check_optimizer,
     check_population_decay,
 )
-from torchrl_domino.training.config_schema import register_schemas
-from torchrl_domino.training.envs import (
-    confounded_env_id,
-    env_info,
-    registered_episode_len,
-    require_reward_fn,
-)
-from torchrl_domino.training.official_budget import official_episode_len, official_mass_scales
-from torchrl_domino.training.ppo import paper_ppo_frames
+from torchrl_domino.training.config.groups import CONFIG_NAME, GROUPS, RECIPES_DIR
+from torchrl_domino.training.config.resolvers import register_resolvers
+from torchrl_domino.training.config.schema import register_schemas
+from torchrl_domino.training.envs import confounded_env_id, env_info, require_reward_fn
 from torchrl_domino.utils.compute_dtype import check_compute_dtype
 
-RECIPES_DIR = Path(__file__).resolve().parent.parent / "recipes"
-CONFIG_NAME = "config"
-GROUPS = (
-    "env",
-    "encoder",
-    "dynamics",
-    "loss",
-    "planner",
-    "algo",
-    "logger",
-    "budget",
-    "algo_budget",
-    "recipe",
-)
-
-
-# Recipes read the paper's PPO budget (algo_budget/ppo_paper.yaml) and the registered episode length
-# (algo/ppo.yaml) per env through these resolvers.
-OmegaConf.register_new_resolver("domino_paper_ppo_frames", paper_ppo_frames, replace=True)
-OmegaConf.register_new_resolver("domino_registered_episode_len", registered_episode_len, replace=True)
-# budget=official's per-env episode length (training/official_budget.py: the official code's config.py)
-OmegaConf.register_new_resolver("domino_official_episode_len", official_episode_len, replace=True)
-OmegaConf.register_new_resolver("domino_official_mass_scales", official_mass_scales, replace=True)
-# env/mujoco.yaml's env_id: registers the confounded gymnasium MuJoCo env of env.gym_id, env.train and
-# env.test, and gives its id, so everything that reads ${env.env_id} finds it registered.
-OmegaConf.register_new_resolver("domino_confounded_env_id", confounded_env_id, replace=True)
+register_resolvers()  # the recipes' ${domino_...:...} interpolations
 register_schemas()  # the recipes' defaults lists name them: Hydra finds them in its ConfigStore
 
 
@@ -321,7 +291,7 @@ def _check_shared_factors(cfg: DictConfig) -> None:
 
 
 def _is_model_based(cfg: DictConfig) -> bool:
-    from torchrl_domino.training.model_based import ModelBasedTrainer
+    from torchrl_domino.training.model_based.trainer import ModelBasedTrainer
 
     try:
         return issubclass(get_class(str(OmegaConf.select(cfg, "algo._target_"))), ModelBasedTrainer)

@@ -39,11 +39,11 @@ from torchrl_domino.modules import (
     update_input_norms,
 )
 from torchrl_domino.objectives import IterationKLPENPPOLoss
-from torchrl_domino.training.checkpoint import CheckpointError, restore_rng_states, rng_states
-from torchrl_domino.training.encoder_sources import frozen_encoder_from_config
 from torchrl_domino.training.envs import DominoEnvFactory
 from torchrl_domino.training.evaluation import SettingResult
-from torchrl_domino.training.ppo_update import (
+from torchrl_domino.training.ppo.encoder_sources import frozen_encoder_from_config
+from torchrl_domino.training.ppo.return_scaling import ReturnScaler
+from torchrl_domino.training.ppo.update import (
     checked_step,
     collection_scalars,
     explained_variance,
@@ -51,25 +51,13 @@ from torchrl_domino.training.ppo_update import (
     minibatch_buffer,
     minibatch_passes,
 )
-from torchrl_domino.training.return_scaling import ReturnScaler
-from torchrl_domino.training.run_logger import RunLogger, logger_from_config
+from torchrl_domino.training.run.checkpoint import CheckpointError, restore_rng_states, rng_states
+from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import ContextTransform
 from torchrl_domino.utils.checks import check_positive_ints
 
 PPO_LOSSES = ("klpen", "clip")
-
-# The paper's model-free budgets (App. D.2): 0.5M steps on CartPole and Pendulum, 5M on the MuJoCo envs.
-PAPER_PPO_FRAMES = {
-    "domino_envs/CartPoleSwingUp-f-l-v0": 500_000,
-    "domino_envs/Pendulum-m-l-v0": 500_000,
-}
-MUJOCO_PPO_FRAMES = 5_000_000
-
-
-def paper_ppo_frames(env_id: str) -> int:
-    """The paper's PPO budget for ``env_id`` (an OmegaConf resolver, ``${domino_paper_ppo_frames:...}``)."""
-    return PAPER_PPO_FRAMES.get(env_id, MUJOCO_PPO_FRAMES)
 
 
 @dataclass
@@ -119,7 +107,7 @@ class PPOTrainer(Trainer):
             statistics, updated after each iteration's update (:class:`~torchrl_domino.modules.
             RunningNormalizer`).
         scale_rewards: divide the rewards the update learns from by the running std of the discounted
-            return (:class:`~torchrl_domino.training.return_scaling.ReturnScaler`); evaluations and the
+            return (:class:`~torchrl_domino.training.ppo.return_scaling.ReturnScaler`); evaluations and the
             logged returns stay raw.
         eval_every: frames between evaluations (paper: 10,000).
         eval_train_settings, eval_test_settings: settings evaluated (``None``: all).

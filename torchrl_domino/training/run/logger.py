@@ -17,7 +17,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import CSVLogger, Logger, WandbLogger
 
-from torchrl_domino.training.run_dir import WANDB_RUN_ID_FILE
+from torchrl_domino.training.run.run_dir import WANDB_RUN_ID_FILE
 
 
 @contextmanager

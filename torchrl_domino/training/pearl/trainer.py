@@ -39,12 +39,12 @@ from torchrl_domino.data.setting_replay import SettingReplay
 from torchrl_domino.modules import make_actor
 from torchrl_domino.modules.pearl_context import make_pearl_inference, make_pearl_qvalue
 from torchrl_domino.objectives.pearl import PEARLLoss
-from torchrl_domino.training.checkpoint import restore_rng_states, rng_states
 from torchrl_domino.training.context_updater import NonFiniteLossError
 from torchrl_domino.training.envs import DominoEnvFactory
 from torchrl_domino.training.evaluation import SettingResult
-from torchrl_domino.training.pearl_collection import PEARLCollection, episodes_for, initial_pool_steps
-from torchrl_domino.training.run_logger import RunLogger, logger_from_config
+from torchrl_domino.training.pearl.collection import PEARLCollection, episodes_for, initial_pool_steps
+from torchrl_domino.training.run.checkpoint import restore_rng_states, rng_states
+from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import PEARLPosterior
 from torchrl_domino.transitions import transition_dim

@@ -14,7 +14,7 @@ Each iteration (paper App. B, Alg. 1; App. D.1):
 4. **evaluate** the planner on a spread of train settings and on every test setting: return, one-step
    and multi-step prediction error (iterations before the last may evaluate fewer settings, for
    speed: ``interim_eval_train_settings``/``interim_eval_test_settings``);
-5. **checkpoint** everything (see :mod:`~torchrl_domino.training.checkpoint`), then log.
+5. **checkpoint** everything (see :mod:`~torchrl_domino.training.run.checkpoint`), then log.
 """
 
 from __future__ import annotations
@@ -33,22 +33,23 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_domino.data import ContextBatchSampler
 from torchrl_domino.objectives import ContextModel
+from torchrl_domino.objectives.from_config import build_context_model_from_config
 from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.training.checkpoint import restore_rng_states, rng_states
 from torchrl_domino.training.collection import IterationCollector, collection_scalars
 from torchrl_domino.training.context_updater import ContextModelUpdater, NonFiniteLossError
-from torchrl_domino.training.encoder_sources import build_context_model_from_config, encoder_source
 from torchrl_domino.training.envs import DominoEnvFactory, require_reward_fn
 from torchrl_domino.training.evaluation import SettingResult
-from torchrl_domino.training.model_based_budget import (
+from torchrl_domino.training.evaluation_summary import summarize
+from torchrl_domino.training.model_based.budget import (
     check_model_based_budget,
     evaluation_episode_len,
     evaluation_plan,
 )
-from torchrl_domino.training.model_based_steps import build_planner, evaluate_planner, train_steps
+from torchrl_domino.training.model_based.steps import build_planner, evaluate_planner, train_steps
 from torchrl_domino.training.normalizers import fit_normalizers
-from torchrl_domino.training.report import summarize
-from torchrl_domino.training.run_logger import RunLogger, logger_from_config
+from torchrl_domino.training.ppo.encoder_sources import encoder_source
+from torchrl_domino.training.run.checkpoint import restore_rng_states, rng_states
+from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 
 

@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from torchrl_domino.training.checkpoint import CHECKPOINT_DIR
-from torchrl_domino.training.run_logger import RunLogger
+from torchrl_domino.training.run.checkpoint import CHECKPOINT_DIR
+from torchrl_domino.training.run.logger import RunLogger
 
 MARKER = "logged_entries"
 

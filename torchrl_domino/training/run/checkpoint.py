@@ -3,6 +3,9 @@
 A checkpoint holds everything a killed run needs to go on as if it had never stopped: the model and
 optimizer states (normaliser statistics are buffers of the models), the replay buffer's steps, the
 counters, every RNG state, and the evaluation history that the final table is built from.
+It is made of plain containers, tensors, tensordicts and numpy arrays, never an object of a class of this
+package (the counters are saved as their ``__dict__``), so ``torch.load`` imports no module of ours and a
+module that moves breaks no old checkpoint (the smoke tests of every trainer check the pickle).
 """
 
 from __future__ import annotations

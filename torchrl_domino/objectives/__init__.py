@@ -1,7 +1,8 @@
-"""Loss modules: decomposed InfoNCE, transition prediction, RIA's relation loss, their sum, and the
-baseline presets."""
+"""Loss modules: decomposed InfoNCE (its cross estimators as objects), transition prediction, RIA's
+relation loss, their sum, and the baseline presets."""
 
 from torchrl_domino.objectives import functional
+from torchrl_domino.objectives.cross_estimators import CrossEstimator, CrossTerms, make_cross_estimator
 from torchrl_domino.objectives.domino import DominoLoss
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
 from torchrl_domino.objectives.kl_penalty_ppo import IterationKLPENPPOLoss
@@ -20,6 +21,8 @@ __all__ = [
     "PRESETS",
     "ContextModel",
     "ContextPreset",
+    "CrossEstimator",
+    "CrossTerms",
     "DecomposedInfoNCELoss",
     "DominoLoss",
     "IterationKLPENPPOLoss",
@@ -29,4 +32,5 @@ __all__ = [
     "build_context_model",
     "functional",
     "get_preset",
+    "make_cross_estimator",
 ]

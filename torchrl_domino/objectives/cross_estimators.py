@@ -30,20 +30,27 @@
   directions as a kernel on all ``m`` dimensions is.
 * ``none``: no cross term (the decomposition without the disentangling pressure, for ablations).
 
-These four are batch statistics of each head's vectors centred and whitened over the batch
-(:func:`whitened`), written per sample so that ``reduction`` applies as to every other term: row ``b``
-holds ``b``'s share of the centred inner product, and the rows' mean is the statistic. They read only
-the anchors' contexts, so their gradient reaches g_φ and nothing else. What none of them can prevent,
-the collapse of all but one head, is measured in ``benchmarks/two_gains.py`` (docs/results.md).
+The four kernel measures are batch statistics of each head's vectors centred and whitened over the
+batch (:func:`whitened`), written per sample so that ``reduction`` applies as to every other term: row
+``b`` holds ``b``'s share of the centred inner product, and the rows' mean is the statistic. They read
+only the anchors' contexts, so their gradient reaches g_φ and nothing else. What none of them can
+prevent, the collapse of all but one head, is measured in ``benchmarks/two_gains.py`` (docs/results.md).
+
+Each is a :class:`CrossEstimator`, the one interface
+:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss` calls; :func:`make_cross_estimator` builds one
+by name (``loss.cross_estimator``), and a user's own subclass can be handed to the loss instead.
 """
 
 from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import torch
 from torch import Tensor, nn
 from torch.func import functional_call
 
-CROSS_ESTIMATORS = ("paper", "floor", "club", "hsic", "nhsic", "dcor", "cca", "none")
 KERNEL_ESTIMATORS = ("hsic", "nhsic", "dcor", "cca")  # batch statistics of the anchors' contexts alone
 
 
@@ -51,14 +58,6 @@ def check_cross_weight(weight: float) -> float:
     if weight < 0:
         raise ValueError(f"cross_weight={weight} must be >= 0 (the cross terms are minimised)")
     return weight
-
-
-def check_cross_estimator(name: str) -> str:
-    if name not in CROSS_ESTIMATORS:
-        raise ValueError(
-            f"cross_estimator={name!r} is not allowed; choose one of {', '.join(CROSS_ESTIMATORS)}"
-        )
-    return name
 
 
 def floored(cross: Tensor) -> Tensor:
@@ -207,3 +206,229 @@ def kernel_dependence_terms(context: Tensor, estimator: str) -> Tensor:
     num_contexts = context.shape[1]
     off_diagonal = ~torch.eye(num_contexts, dtype=torch.bool, device=context.device)
     return cross * off_diagonal
+
+
+# ------------------------------------------------------------------ the estimators as objects
+
+
+@dataclass(frozen=True)
+class CrossTerms:
+    """What a :class:`CrossEstimator` returns for a batch of ``B`` anchors with ``N`` heads.
+
+    Attributes:
+        estimate: ``[B, N, N]``, zero diagonal: the estimate of each ``I(c_i; c_j)`` per sample (its mean
+            over the rows is the batch's estimate). The loss logs its batch mean, unweighted, as
+            ``infonce_cross``, and its pairs' sum as ``infonce_cross_sum``.
+        minimised: ``[B, N, N]``: what Eq. 6 subtracts for each pair, per sample: the loss adds
+            ``cross_weight · minimised.sum((-2, -1))`` to each sample's ``−L_NCE``. ``estimate`` itself
+            unless the estimator shapes the pressure (``floor`` zeroes the pairs whose mean is below 0).
+        losses: further ``loss_*`` entries, each per sample ``[B]`` (the loss reduces them with its
+            ``reduction``), that train the estimator's own :attr:`CrossEstimator.critic` and reach
+            nothing else: CLUB's ``loss_cross_critic``.
+    """
+
+    estimate: Tensor
+    minimised: Tensor
+    losses: dict[str, Tensor] = field(default_factory=dict)
+
+
+class CrossEstimator(nn.Module, abc.ABC):
+    """An estimator of Eq. 6's cross terms ``Σ_{i≠j} I(c_i; c_j)``, the interface
+    :class:`~torchrl_domino.objectives.DecomposedInfoNCELoss` calls.
+
+    The loss calls it once a batch with more than one head (with one there are no pairs):
+    ``estimator(context, infonce) -> CrossTerms``, with ``context`` ``[B, N, m]`` the anchors' heads
+    ``c_i = g_φ(τ*)_i``, and ``infonce`` ``[B, N, N]`` (zero diagonal) Eq. 8's InfoNCE estimates
+    ``I_NCE(c_i; c_j)`` in the loss's ``negatives`` form and ``context_temperature`` when
+    :attr:`reads_cross_histories`, else ``None``. A subclass implements :meth:`forward`; one with
+    options of its own takes them in its constructor, and :meth:`build` is what
+    :func:`make_cross_estimator` calls with the loss's sizes.
+
+    Attributes:
+        name: the estimator's name, ``loss.cross_estimator``'s value for the built-in ones.
+        reads_cross_histories: whether :meth:`forward` reads Eq. 8's estimates: then the loss encodes
+            the ``same_episode`` histories (``c_j⁺``) and, sampled, the ``other_episodes`` (``c_j⁻``),
+            and the batch must hold them. Otherwise the estimator reads the anchors' contexts alone.
+        critic: the estimator's trained part, the module its ``losses`` fit (CLUB's ``q``), or ``None``:
+            the trainers give it an optimiser (with the encoder's step) and a checkpoint entry, through
+            ``DecomposedInfoNCELoss.cross_critic``.
+    """
+
+    name: ClassVar[str]
+    reads_cross_histories: ClassVar[bool] = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.critic: nn.Module | None = None
+
+    @classmethod
+    def build(
+        cls, num_contexts: int | None = None, context_dim: int | None = None, critic_hidden_size: int = 64
+    ) -> CrossEstimator:
+        """The estimator for ``num_contexts`` heads of ``context_dim`` (``None``: the encoder does not
+        declare it) and a critic of ``critic_hidden_size`` where it has one; these ignore all three."""
+        return cls()
+
+    @abc.abstractmethod
+    def forward(self, context: Tensor, infonce: Tensor | None = None) -> CrossTerms:
+        """``context`` ``[B, N, m]`` and, with :attr:`reads_cross_histories`, Eq. 8's ``infonce``
+        ``[B, N, N]`` -> :class:`CrossTerms` (``[B, N, N]`` each, zero diagonals)."""
+
+
+class InfoNCECross(CrossEstimator):
+    """``paper``: Eq. 8 as written, the InfoNCE estimates minimised unclamped (a lower bound that
+    minimisation drives far below 0)."""
+
+    name = "paper"
+    reads_cross_histories = True
+
+    def forward(self, context: Tensor, infonce: Tensor | None = None) -> CrossTerms:
+        if infonce is None:
+            raise ValueError(f"cross_estimator={self.name!r} needs Eq. 8's InfoNCE estimates [B, N, N]")
+        return CrossTerms(infonce, self.minimised(infonce))
+
+    def minimised(self, infonce: Tensor) -> Tensor:
+        return infonce
+
+
+class FlooredInfoNCECross(InfoNCECross):
+    """``floor``: Eq. 8's InfoNCE estimates, each pair's batch mean clamped at 0 from below
+    (:func:`floored`)."""
+
+    name = "floor"
+
+    def minimised(self, infonce: Tensor) -> Tensor:
+        return floored(infonce)
+
+
+class ClubCross(CrossEstimator):
+    """``club``: CLUB's upper bound with a learned :class:`PairwiseGaussianCritic` (:func:`club_terms`),
+    whose NLL is the ``loss_cross_critic`` entry that trains it.
+
+    Args:
+        num_contexts: N; ``None`` (an encoder that does not declare it), or 1, builds no critic, and a
+            batch with several heads is then an error.
+        context_dim: m.
+        hidden_size: the critic's width.
+    """
+
+    name = "club"
+
+    def __init__(
+        self, num_contexts: int | None = None, context_dim: int | None = None, hidden_size: int = 64
+    ) -> None:
+        super().__init__()
+        if num_contexts is not None and num_contexts > 1:
+            if context_dim is None:
+                raise ValueError("cross_estimator='club' needs context_dim for its critic")
+            self.critic = PairwiseGaussianCritic(num_contexts, context_dim, hidden_size)
+
+    @classmethod
+    def build(
+        cls, num_contexts: int | None = None, context_dim: int | None = None, critic_hidden_size: int = 64
+    ) -> ClubCross:
+        return cls(num_contexts, context_dim, critic_hidden_size)
+
+    def forward(self, context: Tensor, infonce: Tensor | None = None) -> CrossTerms:
+        if self.critic is None:
+            raise ValueError(
+                "cross_estimator='club' needs the encoder's num_contexts at construction; give the "
+                "encoder a num_contexts attribute"
+            )
+        cross, critic_nll = club_terms(self.critic, context)
+        return CrossTerms(cross, cross, {"loss_cross_critic": critic_nll})
+
+
+class KernelCross(CrossEstimator):
+    """A kernel measure of dependence between the whitened heads over the batch's anchors
+    (:func:`kernel_dependence_terms`), its :attr:`name` one of :data:`KERNEL_ESTIMATORS`."""
+
+    def forward(self, context: Tensor, infonce: Tensor | None = None) -> CrossTerms:
+        cross = kernel_dependence_terms(context, self.name)
+        return CrossTerms(cross, cross)
+
+
+class HSICCross(KernelCross):
+    """``hsic``: the biased HSIC of Gaussian kernels at the median-distance bandwidth."""
+
+    name = "hsic"
+
+
+class NormalisedHSICCross(KernelCross):
+    """``nhsic``: HSIC normalised by the heads' self-HSIC (kernel alignment), in [0, 1]."""
+
+    name = "nhsic"
+
+
+class DistanceCorrelationCross(KernelCross):
+    """``dcor``: the squared distance correlation, in [0, 1]."""
+
+    name = "dcor"
+
+
+class CCACross(KernelCross):
+    """``cca``: ``Σ_k ρ_k²``, the squared canonical correlations (the linear kernel on whitened heads)."""
+
+    name = "cca"
+
+
+class NoCross(CrossEstimator):
+    """``none``: no cross term (zero estimates), for ablations."""
+
+    name = "none"
+
+    def forward(self, context: Tensor, infonce: Tensor | None = None) -> CrossTerms:
+        batch, num_contexts = context.shape[:2]
+        zeros = context.new_zeros(batch, num_contexts, num_contexts)
+        return CrossTerms(zeros, zeros)
+
+
+# The one place a name picks an estimator (``loss.cross_estimator``), in the order errors list them.
+_ESTIMATORS: dict[str, type[CrossEstimator]] = {
+    cls.name: cls
+    for cls in (
+        InfoNCECross,
+        FlooredInfoNCECross,
+        ClubCross,
+        HSICCross,
+        NormalisedHSICCross,
+        DistanceCorrelationCross,
+        CCACross,
+        NoCross,
+    )
+}
+CROSS_ESTIMATORS = tuple(_ESTIMATORS)
+
+
+def check_cross_estimator(name: str) -> str:
+    if name not in _ESTIMATORS:
+        raise ValueError(
+            f"cross_estimator={name!r} is not allowed; choose one of {', '.join(CROSS_ESTIMATORS)}"
+        )
+    return name
+
+
+def make_cross_estimator(
+    name: str, num_contexts: int | None = None, context_dim: int | None = None, critic_hidden_size: int = 64
+) -> CrossEstimator:
+    """The estimator called ``name`` (one of :data:`CROSS_ESTIMATORS`) for ``num_contexts`` heads of
+    ``context_dim`` (:meth:`CrossEstimator.build`); a bad name is a one-line error listing them."""
+    return _ESTIMATORS[check_cross_estimator(name)].build(num_contexts, context_dim, critic_hidden_size)
+
+
+def as_cross_estimator(
+    estimator: str | CrossEstimator,
+    num_contexts: int | None = None,
+    context_dim: int | None = None,
+    critic_hidden_size: int = 64,
+) -> CrossEstimator:
+    """``estimator`` itself if it is a :class:`CrossEstimator`, else :func:`make_cross_estimator` of
+    the name."""
+    if isinstance(estimator, CrossEstimator):
+        return estimator
+    if not isinstance(estimator, str):
+        raise TypeError(
+            f"cross_estimator must be a name ({', '.join(CROSS_ESTIMATORS)}) or a CrossEstimator, "
+            f"got {type(estimator).__name__}"
+        )
+    return make_cross_estimator(estimator, num_contexts, context_dim, critic_hidden_size)

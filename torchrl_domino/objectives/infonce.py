@@ -9,21 +9,13 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
-from torch import Tensor
+from torch import Tensor, nn
 from torchrl.objectives import LossModule
 
 from torchrl_domino import keys
 from torchrl_domino.data.shared_factors import check_positives
 from torchrl_domino.modules import ContextEncoder, TrajectoryEncoder
-from torchrl_domino.objectives.cross_estimators import (
-    KERNEL_ESTIMATORS,
-    PairwiseGaussianCritic,
-    check_cross_estimator,
-    check_cross_weight,
-    club_terms,
-    floored,
-    kernel_dependence_terms,
-)
+from torchrl_domino.objectives.cross_estimators import CrossEstimator, as_cross_estimator, check_cross_weight
 from torchrl_domino.objectives.functional import in_batch_info_nce, info_nce
 from torchrl_domino.objectives.sub_batches import encode_sub_batches, nested_in_keys
 
@@ -47,7 +39,9 @@ class DecomposedInfoNCELoss(LossModule):
       another history from the same episode; the negatives are ``c_j⁻`` from other episodes.
       Temperature 0.1. Minimising it pushes the heads apart (disentanglement).
 
-    ``cross_estimator`` picks how ``Σ_{i≠j} I(c_i; c_j)`` is estimated (see
+    ``cross_estimator``, a name or a
+    :class:`~torchrl_domino.objectives.cross_estimators.CrossEstimator` (the interface the loss calls,
+    so a user's own estimator can stand in), picks how ``Σ_{i≠j} I(c_i; c_j)`` is estimated (see
     :mod:`~torchrl_domino.objectives.cross_estimators`): ``"paper"`` is Eq. 8 unclamped, a lower bound
     that minimisation drives far below zero (down to about ``−2/τ``) by anti-aligning ``c_j⁺`` with
     ``c_i``; ``"floor"`` clamps each batch-mean estimate at 0; ``"club"`` is CLUB's upper bound with a
@@ -57,6 +51,10 @@ class DecomposedInfoNCELoss(LossModule):
     independence (``cca``: linear independence), read from the anchors' contexts alone;
     ``"none"`` drops the cross terms. ``cross_weight`` multiplies the cross terms in ``L_NCE`` (the
     paper's 1): the kernel measures are not in nats, so their weight sets the balance with Eq. 7.
+    A name is built by :func:`~torchrl_domino.objectives.cross_estimators.make_cross_estimator` for the
+    encoder's ``num_contexts`` and ``context_dim`` (CLUB's critic ``critic_hidden_size`` wide); the
+    object is the ``cross_estimator`` submodule, its trained part (CLUB's critic) :attr:`cross_critic`
+    (a state dict from before, with CLUB's critic under ``cross_critic.``, still loads).
 
     ``negatives`` picks where the negatives come from:
 
@@ -106,7 +104,8 @@ class DecomposedInfoNCELoss(LossModule):
           unweighted;
           ``infonce_cross_sum``;
         * ``loss_cross_critic`` (``"club"`` only): the NLL of CLUB's critic, which trains the critic
-          alone (sum it with ``loss_infonce``: each reaches only its own parameters);
+          alone (sum it with ``loss_infonce``: each reaches only its own parameters); in general, every
+          ``loss_*`` entry of the estimator's :class:`~torchrl_domino.objectives.cross_estimators.CrossTerms`;
         * ``log_k``: ``log K``, the ceiling of each ``I_NCE(c_i; T)`` estimate (``"in_batch"``: the
           batch mean of each row's ``log K_b``).
     """
@@ -159,7 +158,7 @@ class DecomposedInfoNCELoss(LossModule):
         trajectory_encoder: TrajectoryEncoder,
         trajectory_temperature: float = 0.004,
         context_temperature: float = 0.1,
-        cross_estimator: str = "floor",
+        cross_estimator: str | CrossEstimator = "floor",
         reduction: str = "mean",
         critic_hidden_size: int = 64,
         negatives: str = "sampled",
@@ -167,7 +166,6 @@ class DecomposedInfoNCELoss(LossModule):
         positives: str = "setting",
     ) -> None:
         super().__init__()
-        self.cross_estimator = check_cross_estimator(cross_estimator)
         self.negatives = check_negatives(negatives)
         self.positives = check_positives(positives)
         self.cross_weight = check_cross_weight(cross_weight)
@@ -184,11 +182,23 @@ class DecomposedInfoNCELoss(LossModule):
         self.context_temperature = context_temperature
         self.reduction = reduction
         num_contexts = getattr(context_encoder, "num_contexts", None)
-        self.cross_critic = None
-        if cross_estimator == "club" and num_contexts is not None and num_contexts > 1:
-            self.cross_critic = PairwiseGaussianCritic(
-                num_contexts, trajectory_encoder.context_dim, critic_hidden_size
-            )
+        # registered after the encoders, so that the parameters' order (an optimiser's state) is theirs
+        self.cross_estimator = as_cross_estimator(
+            cross_estimator, num_contexts, trajectory_encoder.context_dim, critic_hidden_size
+        )
+
+    @property
+    def cross_critic(self) -> nn.Module | None:
+        """The cross estimator's trained part (CLUB's critic), ``None`` for the others: the trainers
+        optimise it on its own ``loss_*`` entry and checkpoint it."""
+        return self.cross_estimator.critic
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # CLUB's critic was the loss's own ``cross_critic`` submodule before the estimators were objects
+        legacy, current = prefix + "cross_critic.", prefix + "cross_estimator.critic."
+        for key in [key for key in state_dict if key.startswith(legacy)]:
+            state_dict[current + key[len(legacy) :]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -323,7 +333,7 @@ class DecomposedInfoNCELoss(LossModule):
         return self.cross_terms(context, same, others)
 
     def _needs_cross_histories(self, num_contexts: int) -> bool:
-        return num_contexts > 1 and self.cross_estimator in ("paper", "floor")
+        return num_contexts > 1 and self.cross_estimator.reads_cross_histories
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         num_contexts = getattr(self.context_encoder, "num_contexts", None)
@@ -352,22 +362,13 @@ class DecomposedInfoNCELoss(LossModule):
             log_k = (1 + is_negative.sum(-1)).float().log().mean()
         per_sample = -trajectory.sum(-1)  # [B]
         out = {}
-        if context.shape[1] > 1 and self.cross_estimator == "club":
-            if self.cross_critic is None:
-                raise ValueError(
-                    "cross_estimator='club' needs the encoder's num_contexts at construction; give the "
-                    "encoder a num_contexts attribute"
-                )
-            cross, critic_nll = club_terms(self.cross_critic, context)
-            per_sample = per_sample + self.cross_weight * cross.sum((-2, -1))
-            out["loss_cross_critic"] = self._reduce_loss(critic_nll)
-        elif context.shape[1] > 1 and self.cross_estimator in KERNEL_ESTIMATORS:
-            cross = kernel_dependence_terms(context, self.cross_estimator)
-            per_sample = per_sample + self.cross_weight * cross.sum((-2, -1))
-        elif self._needs_cross_histories(context.shape[1]):
-            cross = self._cross(context, same, others, tensordict)
-            minimised = floored(cross) if self.cross_estimator == "floor" else cross
-            per_sample = per_sample + self.cross_weight * minimised.sum((-2, -1))
+        if context.shape[1] > 1:  # Eq. 6's cross terms, from the estimator
+            reads = self.cross_estimator.reads_cross_histories
+            infonce = self._cross(context, same, others, tensordict) if reads else None  # Eq. 8
+            terms = self.cross_estimator(context, infonce)
+            cross = terms.estimate
+            per_sample = per_sample + self.cross_weight * terms.minimised.sum((-2, -1))
+            out = {name: self._reduce_loss(loss) for name, loss in terms.losses.items()}
         else:
             cross = context.new_zeros(context.shape[0], context.shape[1], context.shape[1])
         return TensorDict(
@@ -385,7 +386,7 @@ class DecomposedInfoNCELoss(LossModule):
     def _cross(
         self, context: Tensor, same: Tensor | None, others: list[Tensor], tensordict: TensorDictBase
     ) -> Tensor:
-        """The cross estimates ``[B, N, N]`` in the ``negatives`` form, encoding the cross histories
+        """Eq. 8's InfoNCE estimates ``[B, N, N]`` in the ``negatives`` form, encoding the cross histories
         here when ``forward`` could not (an encoder that does not declare ``num_contexts``)."""
         if not self.reads_sampled_negatives:
             if same is None:

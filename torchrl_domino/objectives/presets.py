@@ -44,6 +44,7 @@ from torchrl_domino.modules import (
     context_shape,
     transition_dim,
 )
+from torchrl_domino.objectives.cross_estimators import CrossEstimator
 from torchrl_domino.objectives.domino import DominoLoss
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
 from torchrl_domino.objectives.prediction import PredictionLoss
@@ -128,7 +129,7 @@ def build_context_model(
     ensemble_size: int = 1,
     trajectory_temperature: float = 0.004,
     context_temperature: float = 0.1,
-    cross_estimator: str | None = None,
+    cross_estimator: str | CrossEstimator | None = None,
     negatives: str = "sampled",
     cross_weight: float = 1.0,
     positives: str | None = None,
@@ -154,7 +155,8 @@ def build_context_model(
     (:class:`~torchrl_domino.objectives.DecomposedInfoNCELoss`); ``cross_weight`` multiplies its cross
     terms Σ_{i≠j} I(c_i; c_j) inside ``L_NCE`` (the paper's 1). ``positives`` (``None``: the preset's)
     picks InfoNCE's τ⁺: ``"setting"`` or ``"shared_factor"``, which needs one context per confounder.
-    ``cross_estimator`` ``None`` is the preset's (``floor``; ``domino_factored``: ``cca``).
+    ``cross_estimator`` ``None`` is the preset's (``floor``; ``domino_factored``: ``cca``); a
+    :class:`~torchrl_domino.objectives.cross_estimators.CrossEstimator` object is used as it is.
     """
     preset = get_preset(preset)
     num_contexts = preset.resolve_num_contexts(num_confounders)

@@ -1,5 +1,5 @@
-"""``python -m torchrl_domino.analyze``: the PNGs of a smoke run, wandb images, the numbers behind the
-figures on data with a known answer, and one-line errors for bad input."""
+"""``python -m torchrl_domino.analysis.analyze``: the PNGs of a smoke run, wandb images, the numbers
+behind the figures on data with a known answer, and one-line errors for bad input."""
 
 from __future__ import annotations
 
@@ -27,9 +27,9 @@ from torchrl_domino.analysis import (
     probe_heads,
     tsne_2d,
 )
+from torchrl_domino.analysis.analyze import main
 from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
-from torchrl_domino.analyze import main
-from torchrl_domino.probing import leave_one_group_out_r2, ridge_r2
+from torchrl_domino.analysis.probing import leave_one_group_out_r2, ridge_r2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # cross_score
 
@@ -192,7 +192,7 @@ def test_bad_input_gets_a_one_line_error_naming_the_value(wandb_run, tmp_path):
     )
     (no_checkpoint / "checkpoints").mkdir()
     (no_checkpoint / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
-    corrupt = bad([str(no_checkpoint)])  # one line that names the file (training/checkpoint.py's wording)
+    corrupt = bad([str(no_checkpoint)])  # one line that names the file (training/run/checkpoint.py's wording)
     assert str(no_checkpoint / "checkpoints" / "last.pt") in corrupt and "unreadable" in corrupt
     out = tmp_path / "out"
     assert bad([str(wandb_run), "--episodes-per-setting", "0", "--out", str(out)]) == (

@@ -123,7 +123,9 @@ def test_the_online_posterior_is_the_product_over_the_episode_so_far():
     torch.manual_seed(0)
     net = make_pearl_inference(2 * OBS + ACT, LATENT, (16,)).module
     env = TransformedEnv(
-        make_env("domino_envs/Pendulum-m-l-v0", episode_len=10, history_len=1), PEARLPosterior(net)
+        make_env("domino_envs/Pendulum-m-l-v0", episode_len=10, history_len=1),
+        PEARLPosterior(net),
+        auto_unwrap=True,
     )
     env.set_seed(0)
     rollout = env.rollout(6)

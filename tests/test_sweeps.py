@@ -124,6 +124,7 @@ def test_a_killed_run_of_a_sweep_resumes_from_its_checkpoint_when_the_sweep_reru
     [
         (["recipe=mb_domino,mb_nope"], "recipe=mb_nope is not an option; choose one of mb_cadm"),
         (["seed=0,1", "algo.lr=0.1,abc"], "algo.lr='abc' has type str; expected float"),
+        (["seed=0,-1"], "seed=-1 is not allowed; choose an integer >= 0"),
         (["seed=0,1", "resume=/tmp/x"], "resume= continues one run; rerun a sweep's own command"),
         (["hydra/launcher=slurm"], "hydra/launcher=slurm is not a launcher; choose one of basic, joblib"),
         (["recipe=ppo_domino,mb_domino", "env=mujoco"], "has no reward_fn"),

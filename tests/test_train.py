@@ -8,12 +8,15 @@ import os
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
 import torch
+import torchrl.envs.transforms._base as torchrl_transforms
 from tensordict.nn import TensorDictModule
+from torchrl.envs import TransformedEnv
 
 from torchrl_domino import keys
 from torchrl_domino.planners import icem_optimize
@@ -149,6 +152,8 @@ def test_a_killed_run_resumes_to_the_state_of_an_uninterrupted_one(
             ["loss.cross_estimator=hsik"],
             "loss.cross_estimator: cross_estimator='hsik' is not allowed; choose one",
         ),
+        (["seed=-1"], "seed=-1 is not allowed; choose an integer >= 0"),
+        (["seed=1.5"], "seed=1.5 has type float; expected int"),
         # values only the build checks (Hydra has made the run directory by then): it is removed again
         (["budget=smoke", "algo.epochs=-3"], "epochs=-3 must be a positive int"),
         (["budget=smoke", "planner.horizon=0"], "horizon=0 must be a positive int"),
@@ -491,3 +496,23 @@ def test_a_new_collector_from_the_count_collects_what_the_running_one_collects(a
         assert_same_state(resumed.collect(seed=2), continued, "iteration 1")
     finally:
         resumed.close()
+
+
+@pytest.mark.parametrize("recipe", ["mb_domino", "ppo_none", "pearl"])
+def test_the_envs_each_algorithm_builds_are_flat_and_raise_no_torchrl_warning(recipe, tmp_path, monkeypatch):
+    # TorchRL warns once per process of a TransformedEnv built around one without auto_unwrap
+    monkeypatch.setattr(torchrl_transforms, "_AUTO_UNWRAP_WARNING_EMITTED", False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if recipe == "mb_domino":  # the collector's TrajCounter over the planning env
+            envs = [_iteration_collector().env]
+        else:
+            cfg = compose_config([f"recipe={recipe}", "budget=smoke", "logger=none", "progress=false"])
+            trainer = build_trainer(cfg, tmp_path)
+            built = [trainer._env_built(), trainer._evaluation_env_built()] if recipe == "ppo_none" else []
+            envs = [*built, trainer._evaluation_env()] if recipe == "pearl" else built
+            envs += [trainer.with_context(trainer.env_factory.collection_env())]
+    for env in envs:
+        assert not isinstance(env.base_env, TransformedEnv)  # one TransformedEnv over the gym env
+    nested = [str(w.message) for w in caught if "TransformedEnv" in str(w.message)]
+    assert not nested, nested

@@ -108,7 +108,9 @@ class IterationCollector:
         if episode_len % steps_per_env:
             raise ValueError(f"steps_per_env={steps_per_env} must divide episode_len={episode_len}")
         self._counter = TrajCounter(TRAJ_COUNT)
-        self.env = TransformedEnv(env, self._counter)
+        # auto_unwrap: make_env's env is a TransformedEnv; the counter goes after its transforms, in one
+        # flat Compose (its transforms cloned, so ``env`` itself is left as it was).
+        self.env = TransformedEnv(env, self._counter, auto_unwrap=True)
         self._counter.load_state_dict({"traj_count": traj_count})
         self.policy, self.space, self.episodes_per_setting = policy, space, episodes_per_setting
         self.num_envs = max(env.batch_size.numel(), 1)

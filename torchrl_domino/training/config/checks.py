@@ -240,8 +240,16 @@ def check_overrides(overrides: Sequence[str]) -> DictConfig:
     return cfg
 
 
+def check_seed(seed: Any) -> None:
+    """Raises ``ValueError`` unless ``seed`` is an int >= 0: gymnasium refuses a negative seed, once the
+    run directory exists."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed={seed!r} is not allowed; choose an integer >= 0")
+
+
 # The values a constructor would refuse only once the run directory exists, refused before it does.
 _VALUE_CHECKS: dict[str, Callable[[Any], object]] = {
+    "seed": check_seed,
     "planner.compute_dtype": partial(check_compute_dtype, name="planner.compute_dtype"),
     "planner.optimizer": check_optimizer,
     "planner.noise_beta": check_noise_beta,
@@ -256,9 +264,9 @@ _VALUE_CHECKS: dict[str, Callable[[Any], object]] = {
 
 
 def _check_values(cfg: DictConfig) -> None:
-    """A bad value of :data:`_VALUE_CHECKS` (the compute dtypes, the planner's optimiser and iCEM knobs,
-    the loss's estimator, weight and negatives): one line before the run directory exists (nothing is
-    measured here; ``auto`` is resolved when the run builds its parts)."""
+    """A bad value of :data:`_VALUE_CHECKS` (the seed, the compute dtypes, the planner's optimiser and
+    iCEM knobs, the loss's estimator, weight and negatives): one line before the run directory exists
+    (nothing is measured here; ``auto`` is resolved when the run builds its parts)."""
     for name, check in _VALUE_CHECKS.items():
         value = OmegaConf.select(cfg, name, default=None)
         if value is None:
@@ -342,5 +350,7 @@ def check_sweep(overrides: Sequence[str]) -> int:
     for combination in itertools.product(*(sweep_values(o) for o in groups)):
         for i in range(rounds):
             values = [lines[min(i, len(lines) - 1)] for lines in others]
-            _check_confounded_env(compose_config([*combination, *values]))
+            cfg = compose_config([*combination, *values])
+            _check_confounded_env(cfg)
+            _check_values(cfg)
     return math.prod(len(sweep_values(o)) for o in parsed)

@@ -208,14 +208,14 @@ class PEARLTrainer(Trainer):
         settings = self._train_settings + self._test_settings
         return self.cached_env(
             "evaluation",
-            lambda: TransformedEnv(
-                self.env_factory.evaluation_env(settings), PEARLPosterior(self.loss_module.inference.module)
-            ),
+            lambda: self.with_context(self.env_factory.evaluation_env(settings)),
         )
 
     def with_context(self, env: EnvBase) -> EnvBase:
         """``env`` with the online posterior on top (what the actor reads), as PPO's ``with_context``."""
-        return TransformedEnv(env, PEARLPosterior(self.loss_module.inference.module))
+        # auto_unwrap: the env factory's envs are TransformedEnvs; the posterior goes after their
+        # transforms, in one flat Compose (as PPO's ContextTransform).
+        return TransformedEnv(env, PEARLPosterior(self.loss_module.inference.module), auto_unwrap=True)
 
     # -- state ---------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -43,9 +43,14 @@ import domino_envs
 from torchrl_domino.analysis.analyze import count_or_all
 from torchrl_domino.analysis.collecting import choose_settings
 from torchrl_domino.analysis.loading import AnalysisError
-from torchrl_domino.analysis.planner_ceiling import CEMSettings, ceiling_episode, make_mujoco_env
+from torchrl_domino.analysis.planner_ceiling import (
+    CEMSettings,
+    budget_config,
+    ceiling_episode,
+    make_mujoco_env,
+)
 from torchrl_domino.analysis.simulator import SCORERS, rollout_scorable
-from torchrl_domino.training.config.checks import compose_config, group_options
+from torchrl_domino.training.config.checks import group_options
 from torchrl_domino.training.config.groups import RECIPES_DIR
 from torchrl_domino.training.model_based.budget import evaluation_plan
 from torchrl_domino.training.run.provenance import source_commit
@@ -95,18 +100,6 @@ def resolve_env(text: str) -> tuple[str, str]:
         f"--env={text!r} is neither a recipe env name ({', '.join(names)}) nor a domino id "
         f"({', '.join(domino_envs.ENV_IDS)})"
     )
-
-
-def budget_config(budget: str, env_name: str):
-    """``budget``'s model-based config of the env: the planner's sizes, evaluation counts, evaluation
-    episode length and the env's physics options (``env.mass_scales``)."""
-    if f"mb_{budget}" not in group_options("algo_budget"):
-        model_based = [o.removeprefix("mb_") for o in group_options("algo_budget") if o.startswith("mb_")]
-        raise AnalysisError(
-            f"--budget={budget} is not a model-based budget; choose one of {', '.join(model_based)}"
-        )
-    env = [f"env={env_name}"] if env_name in group_options("env") else []
-    return compose_config(["algo=mb", f"budget={budget}", *env, "logger=none"])
 
 
 def evaluated_len(cfg) -> int:

@@ -2,7 +2,7 @@
 
 One Hydra multirun of ``recipe=mb_<method> env=<env> budget=<budget> seed=<seed>`` over the grid, in
 ``benchmarks/runs/mb_<budget>/<overrides>``, on the joblib launcher (``--launcher submitit_slurm`` or
-``ray`` elsewhere); see ``sweep.py``. Each finished run's summary goes to the committed
+``ray`` elsewhere); see ``reporting/sweep.py``. Each finished run's summary goes to the committed
 ``results/mb_<budget>/<env>/<method>/seed<seed>.json``, so a sweep also resumes on a fresh machine. Then
 it prints ``python -m torchrl_domino.reporting.report results/mb_<budget>``: the mean ± std (over seeds)
 of the last evaluation's test and train return and prediction errors, with the wall-clock time per run.
@@ -14,7 +14,7 @@ of the last evaluation's test and train return and prediction errors, with the w
 
 from __future__ import annotations
 
-from sweep import Grid
+from torchrl_domino.reporting.sweep import Grid
 
 MODEL_BASED = Grid(
     algo="mb",

@@ -1,7 +1,7 @@
 """Model-free reproduction (Table 1): PPO on the oracle, DOMINO, MINO and T-MCL contexts and plain PPO.
 
 One Hydra multirun of ``recipe=ppo_<method> env=<env> budget=paper seed=<seed>`` over the grid, in
-``benchmarks/runs/ppo_paper/<overrides>`` (see ``sweep.py``); it resumes a stopped sweep. The
+``benchmarks/runs/ppo_paper/<overrides>`` (see ``reporting/sweep.py``); it resumes a stopped sweep. The
 ``ppo_domino``, ``ppo_mino`` and ``ppo_tmcl`` recipes pre-train their encoder on random episodes first;
 ``ppo_oracle`` reads the true confounders, the ceiling, and plain PPO (``none``) is the floor. Then it
 prints ``python -m torchrl_domino.reporting.report results/ppo_paper``: the mean ± std (over seeds) of the
@@ -18,7 +18,7 @@ runs 5 seeds.
 
 from __future__ import annotations
 
-from sweep import Grid
+from torchrl_domino.reporting.sweep import Grid
 
 MODEL_FREE = Grid(
     algo="ppo",

@@ -7,20 +7,25 @@ No test file imports from another one. What several files need lives here, as fi
 function is handed out by a session-scoped fixture that returns it (``run_train``, ``train_command``,
 ``kill_after_first_checkpoint``, ``assert_same_state``, ``make_batch``, ...), since pytest's rootdir
 conftest is loaded by pytest and is not meant to be imported as a module. Constants that a test
-file needs at collection time (in a ``parametrize``) stay in that file.
+file needs at collection time (in a ``parametrize``) stay in that file. A kit of constants and helpers that
+two files share whole (``point_mass.py``: the planner's known model; ``synthetic_steps.py``: the sampler's
+synthetic trajectories) is a plain module beside them, not a test file. A benchmark script is run, never
+imported (``run_benchmark``): the code a test needs from it lives in the package.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import pickletools
+import runpy
 import signal
 import subprocess
 import sys
 import time
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +33,9 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from torchrl_domino import keys
 from torchrl_domino.training import checkpoint_path
 
 SMOKE = ("budget=smoke", "logger=csv", "progress=false")
@@ -253,3 +260,82 @@ def make_batch() -> Callable[..., TensorDict]:
     """``make_batch(batch=8, seed=0)``: a random batch as the context batch sampler yields it, for obs
     size 3, action size 1, histories of 10 steps, windows of 5 and 7 negatives."""
     return _make_batch
+
+
+def _small_buffer() -> TensorDictReplayBuffer:
+    g = torch.Generator().manual_seed(3)
+    trajectories, steps = 8, 40
+    n = trajectories * steps
+    obs = torch.randn(n, BATCH_OBS, generator=g)
+    data = TensorDict(
+        {
+            keys.OBSERVATION: obs,
+            keys.ACTION: torch.rand(n, BATCH_ACT, generator=g),
+            ("next", keys.OBSERVATION): obs + 0.1 * torch.randn(n, BATCH_OBS, generator=g),
+            keys.TRAJ_IDS: torch.arange(trajectories).repeat_interleave(steps),
+            keys.SETTING_ID: (torch.arange(trajectories) // 2).repeat_interleave(steps),
+            keys.CONFOUNDERS: torch.randn(n, 2, generator=g),
+        },
+        batch_size=[n],
+    )
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(n))
+    buffer.extend(data)
+    return buffer
+
+
+@pytest.fixture(scope="session")
+def small_buffer() -> Callable[[], TensorDictReplayBuffer]:
+    """``small_buffer()``: a fresh replay buffer of 8 trajectories of 40 steps in 4 settings (2 each),
+    obs size 3, action size 1, 2 confounders, the same data on every call."""
+    return _small_buffer
+
+
+def _write_summary(
+    path: Path, algo: str, recipe: str, env: str, seed: int, returns, extra=(), budget: str = "paper"
+) -> None:
+    """A run summary as ``train.py`` writes it: ``returns`` is [(train, test)] per evaluation."""
+    history = [
+        {
+            "scalars": {
+                "collect/frames": 100.0 * (i + 1),
+                "eval/train/return": train,
+                "eval/test/return": test,
+                "eval/test/one_step_mse": 0.5,
+                "eval/test/multi_step_mse": 2.0,
+            },
+            "results": [],
+        }
+        for i, (train, test) in enumerate(returns)
+    ]
+    overrides = [f"recipe={recipe}", f"env={env}", f"budget={budget}", f"seed={seed}", "logger=csv", *extra]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"algo": algo, "overrides": overrides, "seconds": 60.0, "history": history}))
+
+
+@pytest.fixture(scope="session")
+def write_summary() -> Callable[..., None]:
+    """``write_summary(path, algo, recipe, env, seed, returns, extra=(), budget="paper")``: a run
+    summary as ``train.py`` writes it, ``returns`` being [(train, test)] per evaluation."""
+    return _write_summary
+
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _run_benchmark(name: str, argv: Sequence[str] = ()) -> None:
+    """Run ``python benchmarks/<name>.py *argv`` in this process (as ``__main__``, with ``sys.argv`` set),
+    so that a test sees its ``SystemExit`` and can patch the package functions it calls."""
+    script = BENCHMARKS / f"{name}.py"
+    saved = sys.argv
+    sys.argv = [str(script), *argv]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = saved
+
+
+@pytest.fixture(scope="session")
+def run_benchmark() -> Callable[..., None]:
+    """``run_benchmark(name, argv)``: the script ``benchmarks/<name>.py`` run with ``argv`` as its
+    command line, in this process; a test imports no benchmark script."""
+    return _run_benchmark

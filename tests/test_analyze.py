@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +29,6 @@ from torchrl_domino.analysis import (
 from torchrl_domino.analysis.analyze import main
 from torchrl_domino.analysis.pipeline import projection_subset, spread_settings
 from torchrl_domino.analysis.probing import leave_one_group_out_r2, ridge_r2
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))  # cross_score
 
 SMOKE = ("budget=smoke", "progress=false")  # and a logger of each fixture's own
 FAST = AnalysisOptions(episodes_per_setting=1, train_settings=3, stride=1, progress=False)
@@ -333,9 +330,8 @@ def test_the_grid_gets_a_row_of_panels_per_value_of_a_third_confounder():
 def test_cross_scoring_scores_one_set_of_episodes_with_every_runs_model(wandb_run, none_run):
     """benchmarks/cross_score.py: each acting run's episodes are scored by both models, the episodes'
     return does not depend on the model, and a run's own score on its episodes is setting_scores'."""
-    from cross_score import cross_scores
-
     from torchrl_domino.analysis.collecting import choose_settings, collect_episodes, setting_scores
+    from torchrl_domino.analysis.cross_score import cross_scores
     from torchrl_domino.analysis.loading import load_run
 
     runs = {"domino": load_run(wandb_run), "none": load_run(none_run)}
@@ -365,14 +361,12 @@ def test_cross_scoring_scores_one_set_of_episodes_with_every_runs_model(wandb_ru
             run.close()
 
 
-def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path):
+def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path, run_benchmark):
     """benchmarks/cross_score.py --out: the JSON holds the rows beside the runs, settings, seed,
     planner overrides and machine that made them, so a saved file can be traced to its command."""
-    from cross_score import main
-
     out = tmp_path / "scores.json"
     flags = "--policy random --train-settings 1 --test-settings 1 --seed 3 --planner population=12"
-    main([str(none_run), *flags.split(), "--no-progress", "--out", str(out)])
+    run_benchmark("cross_score", [str(none_run), *flags.split(), "--no-progress", "--out", str(out)])
     record = json.loads(out.read_text())
     assert {k: record[k] for k in ("run_dirs", "policy", "train_settings", "test_settings", "seed")} == {
         "run_dirs": [str(none_run)],
@@ -389,10 +383,8 @@ def test_cross_score_out_records_what_made_its_rows(none_run, tmp_path):
     }
     # benchmarks/cross_run.py shares reads the file back, naming each model's method from its run's
     # summary; one method is no margin, which it says in a line.
-    from cross_run import main as cross_run
-
     with pytest.raises(SystemExit, match=r"no 'oracle' model among the rows' methods \(none\)"):
-        cross_run(["shares", str(out)])
+        run_benchmark("cross_run", ["shares", str(out)])
 
 
 def test_planner_overrides_replace_the_saved_planners_keys_and_name_a_bad_one(wandb_run, ppo_run):
@@ -470,16 +462,16 @@ def test_plan_ranking_replays_the_executed_plan_in_the_restored_simulator(cheeta
             pendulum.close()
 
 
-def test_plan_ranking_script_writes_its_arguments_and_every_states_returns(cheetah_run, tmp_path):
+def test_plan_ranking_script_writes_its_arguments_and_every_states_returns(
+    cheetah_run, tmp_path, run_benchmark
+):
     """benchmarks/plan_ranking.py --out: the summaries per split and horizon, each state's returns, and
     the arguments and machine that made them."""
-    from plan_ranking import main
-
     out = tmp_path / "ranking.json"
     flags = (
         "--train-settings 1 --test-settings 1 --states-per-episode 1 --horizons 2 5 --planner population=12"
     )
-    main([str(cheetah_run), *flags.split(), "--no-progress", "--out", str(out)])
+    run_benchmark("plan_ranking", [str(cheetah_run), *flags.split(), "--no-progress", "--out", str(out)])
     record = json.loads(out.read_text())
     assert record["planner"] == {"population": 12} and record["args"]["horizons"] == [2, 5]
     [(name, summaries)] = record["summaries"].items()

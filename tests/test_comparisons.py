@@ -4,7 +4,6 @@ test of the claimed pairs, from run summaries written by hand (no training)."""
 import math
 
 import pytest
-from test_report import write_summary
 
 from torchrl_domino.reporting.comparisons import welch
 from torchrl_domino.reporting.report import find_runs, main, report
@@ -21,7 +20,7 @@ def test_welch_is_the_two_sided_unequal_variance_test():
     assert math.isnan(welch([1.0, 1.0], [2.0, 2.0]))
 
 
-def _grid(tmp_path, returns_by_recipe):
+def _grid(write_summary, tmp_path, returns_by_recipe):
     for recipe, seeds in returns_by_recipe.items():
         for seed, (train, test) in enumerate(seeds):
             write_summary(
@@ -30,8 +29,9 @@ def _grid(tmp_path, returns_by_recipe):
     return find_runs([tmp_path])
 
 
-def test_each_claimed_pair_gets_its_gap_and_p_and_a_gap_beyond_noise_is_bold(tmp_path):
+def test_each_claimed_pair_gets_its_gap_and_p_and_a_gap_beyond_noise_is_bold(write_summary, tmp_path):
     runs = _grid(
+        write_summary,
         tmp_path,
         {
             "ppo_domino": [(-100, -400), (-200, -500), (-300, -600)],
@@ -55,16 +55,24 @@ def test_each_claimed_pair_gets_its_gap_and_p_and_a_gap_beyond_noise_is_bold(tmp
     assert len(lines) == 6
 
 
-def test_the_per_seed_table_leaves_a_missing_seed_blank(tmp_path):
-    runs = _grid(tmp_path, {"ppo_domino": [(-100, -400), (-300, -600)], "ppo_none": [(-250, -500)]})
+def test_the_per_seed_table_leaves_a_missing_seed_blank(write_summary, tmp_path):
+    runs = _grid(
+        write_summary, tmp_path, {"ppo_domino": [(-100, -400), (-300, -600)], "ppo_none": [(-250, -500)]}
+    )
     lines = report(runs, ["per-seed"]).splitlines()
     assert lines[2] == "| env | method | seed 0 | seed 1 | mean ± std |"
     assert lines[4] == "| pendulum_m_l | PPO+DOMINO | -100 / -400 | -300 / -600 | -200 ± 141 / -500 ± 141 |"
     assert lines[5] == "| pendulum_m_l | plain PPO | -250 / -500 |  | -250 / -500 |"
 
 
-def test_a_document_block_names_its_view_and_an_unknown_view_is_a_one_line_error(tmp_path, monkeypatch):
-    _grid(tmp_path / "runs", {"ppo_domino": [(-100, -400), (-300, -600)], "ppo_none": [(-250, -500)]})
+def test_a_document_block_names_its_view_and_an_unknown_view_is_a_one_line_error(
+    write_summary, tmp_path, monkeypatch
+):
+    _grid(
+        write_summary,
+        tmp_path / "runs",
+        {"ppo_domino": [(-100, -400), (-300, -600)], "ppo_none": [(-250, -500)]},
+    )
     monkeypatch.chdir(tmp_path)
     document = tmp_path / "results.md"
     block = "<!-- report{}: runs -->\n<!-- /report -->\n"
@@ -79,7 +87,7 @@ def test_a_document_block_names_its_view_and_an_unknown_view_is_a_one_line_error
         main(["--update", str(document)])
 
 
-def test_a_pair_is_compared_within_one_variant_never_across(tmp_path):
+def test_a_pair_is_compared_within_one_variant_never_across(write_summary, tmp_path):
     eight_envs = ("env.num_envs=8",)
     for recipe, extra, train in [
         ("ppo_oracle", eight_envs, -100),

@@ -8,8 +8,8 @@ import re
 
 import pytest
 import torch
-from tensordict import TensorDict, TensorDictBase
-from tensordict.utils import unravel_key
+from synthetic_steps import K1, F, H, make_sampler, make_traj
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, GymEnv, TransformedEnv
@@ -18,7 +18,6 @@ from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler, positive_other_episode
 from torchrl_domino.transforms import ConfounderSampler, HistoryStack
 
-H, F, K1 = 4, 3, 5  # history_len, future_len, num_negatives (= K − 1)
 OBS, ACT = 2, 1
 D = 2 * OBS + ACT
 # The default synthetic buffer: trajectory id -> (stored steps, setting id). Setting 2 has one trajectory.
@@ -29,47 +28,10 @@ HIST_KEYS = [keys.POSITIVE, keys.NEGATIVES, keys.SAME_EPISODE, keys.OTHER_EPISOD
 # ------------------------------------------------------------------ synthetic data
 
 
-def make_traj(
-    traj_id: int, length: int, setting: int, first_time: int = 0, traj_key=keys.TRAJ_IDS, **key_names
-) -> TensorDict:
-    """One trajectory whose observation is ``(traj id, time)`` and action ``1000·id + time``.
-
-    So every gathered slot says exactly which stored step it came from, and ``s' − s = (0, 1)``.
-    """
-    obs_key = key_names.get("observation_key", keys.OBSERVATION)
-    time = torch.arange(first_time, first_time + length, dtype=torch.float64)
-    obs = torch.stack([torch.full_like(time, traj_id), time], -1)
-    next_key = unravel_key(("next", obs_key))
-    return TensorDict(
-        {
-            obs_key: obs,
-            next_key: obs + torch.tensor([0.0, 1.0], dtype=torch.float64),
-            key_names.get("action_key", keys.ACTION): (1000 * traj_id + time).float().unsqueeze(-1),
-            traj_key: torch.full((length,), traj_id),
-            key_names.get("setting_key", keys.SETTING_ID): torch.full((length,), setting),
-            keys.CONFOUNDERS: torch.tensor([setting, -setting], dtype=torch.float32).expand(length, 2),
-        },
-        batch_size=[length],
-    )
-
-
 def make_buffer(trajs: dict[int, tuple[int, int]] = TRAJS, capacity: int = 1000, **kwargs):
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity))
     buffer.extend(torch.cat([make_traj(i, n, s, **kwargs) for i, (n, s) in trajs.items()]))
     return buffer
-
-
-def make_sampler(buffer, seed: int | None = 0, **kwargs) -> ContextBatchSampler:
-    kwargs = {
-        "history_len": H,
-        "future_len": F,
-        "num_negatives": K1,
-        "batch_size": 64,
-        "min_history": H,
-        **kwargs,
-    }
-    generator = None if seed is None else torch.Generator().manual_seed(seed)
-    return ContextBatchSampler(buffer, generator=generator, **kwargs)
 
 
 def decode(history: torch.Tensor, mask: torch.Tensor | None = None):

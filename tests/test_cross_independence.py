@@ -162,9 +162,7 @@ def test_the_kernel_cross_term_respects_reduction_and_its_weight(estimator):
         DecomposedInfoNCELoss(mean_loss.context_encoder, mean_loss.trajectory_encoder, cross_weight=-1.0)
 
 
-def test_the_updater_logs_every_heads_trajectory_term_and_every_pairs_cross_term():
-    from test_in_batch_negatives import small_buffer  # its 8 trajectories of 4 settings
-
+def test_the_updater_logs_every_heads_trajectory_term_and_every_pairs_cross_term(small_buffer):
     model = build_context_model("domino", OBS, ACT, 2, cross_estimator="dcor", negatives="in_batch")
     sampler = ContextBatchSampler(
         small_buffer(), batch_size=16, generator=torch.Generator().manual_seed(0), draw_negatives=False

@@ -8,7 +8,7 @@ import math
 
 import pytest
 import torch
-from test_planner import DIM, GOAL, PointMass, make_planner, run_episode, state_td
+from point_mass import DIM, GOAL, PointMass, make_planner, run_episode, state_td
 
 from torchrl_domino.modules import ContextualDynamics
 from torchrl_domino.planners import colored_noise, icem_optimize, model_step

@@ -10,7 +10,6 @@ import pytest
 import torch
 import torch.nn.functional as F  # noqa: N812  (the conventional alias)
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_domino import keys
 from torchrl_domino.data import ContextBatchSampler
@@ -162,28 +161,7 @@ def test_a_bad_negatives_name_is_refused_in_one_line():
 # ------------------------------------------------------------------ the sampler and a step
 
 
-def small_buffer() -> TensorDictReplayBuffer:
-    g = torch.Generator().manual_seed(3)
-    trajectories, steps = 8, 40
-    n = trajectories * steps
-    obs = torch.randn(n, OBS, generator=g)
-    data = TensorDict(
-        {
-            keys.OBSERVATION: obs,
-            keys.ACTION: torch.rand(n, ACT, generator=g),
-            ("next", keys.OBSERVATION): obs + 0.1 * torch.randn(n, OBS, generator=g),
-            keys.TRAJ_IDS: torch.arange(trajectories).repeat_interleave(steps),
-            keys.SETTING_ID: (torch.arange(trajectories) // 2).repeat_interleave(steps),
-            keys.CONFOUNDERS: torch.randn(n, 2, generator=g),
-        },
-        batch_size=[n],
-    )
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(n))
-    buffer.extend(data)
-    return buffer
-
-
-def test_the_sampler_draws_no_negatives_for_the_in_batch_form_and_a_step_trains_on_them():
+def test_the_sampler_draws_no_negatives_for_the_in_batch_form_and_a_step_trains_on_them(small_buffer):
     model = build_context_model("domino", OBS, ACT, 2, negatives="in_batch")
     assert not model.loss.reads_sampled_negatives
     assert build_context_model("ria", OBS, ACT, 2, negatives="in_batch").loss.reads_sampled_negatives

@@ -4,8 +4,6 @@ an episode is repeatable and beats random actions, and bad input is a one-line e
 
 import dataclasses
 import json
-import sys
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -13,10 +11,14 @@ import pytest
 import torch
 
 import domino_envs  # noqa: F401  (registers the envs)
-from torchrl_domino.analysis.planner_ceiling import CEMSettings, ceiling_episode, real_objective
+from torchrl_domino.analysis import planner_ceiling
+from torchrl_domino.analysis.planner_ceiling import (
+    CEMSettings,
+    budget_config,
+    ceiling_episode,
+    real_objective,
+)
 from torchrl_domino.analysis.simulator import MujocoState, make_scorer
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 CHEETAH = "domino_envs/HalfCheetah-m-d-v0"
 ANT = "domino_envs/Ant-m-d-v0"
@@ -104,19 +106,16 @@ def test_planning_through_the_simulator_beats_random_actions_on_halfcheetah():
 
 
 def test_the_library_defaults_are_budget_paper_s_planner():
-    from planner_ceiling import budget_config
-
     planner = budget_config("paper", "halfcheetah_m_d").planner
     assert CEMSettings() == CEMSettings(**{f.name: planner[f.name] for f in dataclasses.fields(CEMSettings)})
 
 
-def test_the_script_writes_a_row_per_setting_with_what_made_it(tmp_path, capsys):
-    from planner_ceiling import main
-
+def test_the_script_writes_a_row_per_setting_with_what_made_it(tmp_path, capsys, run_benchmark):
     out = tmp_path / "ceiling.json"
     small = ["--horizon", "3", "--population", "6", "--num-elites", "2", "--iterations", "1"]
-    main(["--env", "ant_m_d", "--episode-len", "2", "--settings", "interim", "--test-settings", "1", "--out",
-          str(out), "--no-progress", *small])  # fmt: skip
+    argv = ["--env", "ant_m_d", "--episode-len", "2", "--settings", "interim", "--test-settings", "1",
+            "--out", str(out), "--no-progress", *small]  # fmt: skip
+    run_benchmark("planner_ceiling", argv)
     record = json.loads(out.read_text())
     assert [(r["split"], r["steps"]) for r in record["rows"]] == [("train", 2), ("train", 2), ("test", 2)]
     assert record["env_id"] == ANT and record["scorer"] == "rollout" and "commit" in record
@@ -146,25 +145,23 @@ def test_the_script_writes_a_row_per_setting_with_what_made_it(tmp_path, capsys)
         (["--budget", "huge"], "--budget=huge is not a model-based budget; choose one of cpu, medium,"),
     ],
 )
-def test_bad_input_is_a_one_line_error_before_any_work(argv, message, monkeypatch):
-    import planner_ceiling
-
+def test_bad_input_is_a_one_line_error_before_any_work(argv, message, monkeypatch, run_benchmark):
     def no_work(*args, **kwargs):
         raise AssertionError("an episode ran")
 
-    monkeypatch.setattr(planner_ceiling, "ceiling_episode", no_work)
+    monkeypatch.setattr(planner_ceiling, "ceiling_episode", no_work)  # what the script imports
     with pytest.raises(SystemExit) as refused:
-        planner_ceiling.main(argv)
+        run_benchmark("planner_ceiling", argv)
     text = str(refused.value)
     assert text.startswith("error: ") and message in text and "\n" not in text
 
 
-def test_a_budgets_physics_reaches_the_simulator(tmp_path):
-    from planner_ceiling import main
-
+def test_a_budgets_physics_reaches_the_simulator(tmp_path, run_benchmark):
     out = tmp_path / "ceiling.json"
     small = ["--horizon", "2", "--population", "4", "--num-elites", "2", "--iterations", "1"]
-    main(["--env", "halfcheetah_m_d", "--budget", "paper_body_mass", "--episode-len", "1", "--train-settings",
-          "1", "--test-settings", "1", "--out", str(out), "--no-progress", *small])  # fmt: skip
+    argv = ["--env", "halfcheetah_m_d", "--budget", "paper_body_mass", "--episode-len", "1",
+            "--train-settings", "1", "--test-settings", "1", "--out", str(out), "--no-progress",
+            *small]  # fmt: skip
+    run_benchmark("planner_ceiling", argv)
     record = json.loads(out.read_text())
     assert record["budget"] == "paper_body_mass" and record["gym_kwargs"] == {"mass_scales": "body_mass"}

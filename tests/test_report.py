@@ -1,9 +1,7 @@
 """``python -m torchrl_domino.reporting.report``: tables and curves from run summaries written by hand
 (no training), the committed docs' tables, and the reproduction grids' committed summaries."""
 
-import json
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,32 +9,9 @@ import pytest
 from torchrl_domino.reporting.report import find_runs, main, mean_std, plot_curves, report, update_document
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def write_summary(
-    path: Path, algo: str, recipe: str, env: str, seed: int, returns, extra=(), budget: str = "paper"
-) -> None:
-    """A run summary as ``train.py`` writes it: ``returns`` is [(train, test)] per evaluation."""
-    history = [
-        {
-            "scalars": {
-                "collect/frames": 100.0 * (i + 1),
-                "eval/train/return": train,
-                "eval/test/return": test,
-                "eval/test/one_step_mse": 0.5,
-                "eval/test/multi_step_mse": 2.0,
-            },
-            "results": [],
-        }
-        for i, (train, test) in enumerate(returns)
-    ]
-    overrides = [f"recipe={recipe}", f"env={env}", f"budget={budget}", f"seed={seed}", "logger=csv", *extra]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"algo": algo, "overrides": overrides, "seconds": 60.0, "history": history}))
-
-
-def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
+def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(write_summary, tmp_path):
     write_summary(
         tmp_path / "a" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 0, [(-900, -1000), (-400, -500)]
     )
@@ -57,7 +32,7 @@ def test_the_table_is_mean_and_std_of_the_last_evaluation_over_seeds(tmp_path):
     assert len(lines) == 4
 
 
-def test_the_paper_column_is_only_beside_paper_budget_model_free_rows(tmp_path):
+def test_the_paper_column_is_only_beside_paper_budget_model_free_rows(write_summary, tmp_path):
     medium = tmp_path / "a" / "results.json"
     write_summary(medium, "ppo", "ppo_domino", "pendulum_m_l", 0, [(-1, -2)], budget="medium")
     write_summary(tmp_path / "b" / "results.json", "mb", "mb_domino", "pendulum_m_l", 0, [(-1, -2)])
@@ -71,7 +46,7 @@ def test_the_paper_column_is_only_beside_paper_budget_model_free_rows(tmp_path):
     assert report([variant]).splitlines()[2].endswith("| — |")  # a variant is not the paper's row
 
 
-def test_runs_are_found_by_their_summary_not_their_path_and_variants_get_rows(tmp_path):
+def test_runs_are_found_by_their_summary_not_their_path_and_variants_get_rows(write_summary, tmp_path):
     # the committed layout and a multirun's, mixed; the same run in both is counted once
     write_summary(
         tmp_path / "results" / "pendulum_m_l" / "domino" / "seed0.json",
@@ -101,7 +76,7 @@ def test_runs_are_found_by_their_summary_not_their_path_and_variants_get_rows(tm
     assert lines[3].startswith("| pendulum_m_l | DOMINO [encoder=mlp] | 1 | 0 |")
 
 
-def test_several_algos_or_budgets_make_titled_tables(tmp_path):
+def test_several_algos_or_budgets_make_titled_tables(write_summary, tmp_path):
     write_summary(tmp_path / "m" / "seed0.json", "mb", "mb_none", "halfcheetah_m_d", 0, [(1, 2)])
     write_summary(tmp_path / "p" / "seed0.json", "ppo", "ppo_none", "halfcheetah_m_d", 0, [(1, 2)])
     text = report(find_runs([tmp_path]))
@@ -109,7 +84,9 @@ def test_several_algos_or_budgets_make_titled_tables(tmp_path):
     assert "| halfcheetah_m_d | no context | 1 |" in text and "| halfcheetah_m_d | plain PPO | 1 |" in text
 
 
-def test_a_document_block_is_regenerated_and_a_stale_one_is_caught(tmp_path, monkeypatch, capsys):
+def test_a_document_block_is_regenerated_and_a_stale_one_is_caught(
+    write_summary, tmp_path, monkeypatch, capsys
+):
     monkeypatch.chdir(tmp_path)
     write_summary(tmp_path / "runs" / "seed0.json", "mb", "mb_tmcl", "pendulum_m_l", 0, [(-10, -20)])
     document = tmp_path / "results.md"
@@ -131,7 +108,7 @@ def test_the_docs_tables_are_the_reports_output_of_the_committed_summaries(monke
     main(["--check", "docs/results.md"])  # exits 1 if a table was typed or edited by hand
 
 
-def test_the_curves_are_one_figure_per_algo_and_budget(tmp_path):
+def test_the_curves_are_one_figure_per_algo_and_budget(write_summary, tmp_path):
     pytest.importorskip("matplotlib")
     write_summary(
         tmp_path / "a" / "results.json", "ppo", "ppo_domino", "pendulum_m_l", 0, [(-900, -1000), (-400, -500)]
@@ -159,11 +136,12 @@ def test_returns_are_whole_numbers_and_small_errors_keep_their_digits():
     assert mean_std([0.0123, 0.0125]) == "0.0124 ± 0.00014"
 
 
-def test_a_grid_seeds_its_multirun_with_the_committed_summaries_and_commits_new_ones(tmp_path, monkeypatch):
+def test_a_grid_seeds_its_multirun_with_the_committed_summaries_and_commits_new_ones(
+    write_summary, tmp_path, monkeypatch, run_benchmark
+):
     """On a fresh machine a reproduction script puts the committed summaries where the multirun looks,
     so only the cells missing everywhere run; after it, new summaries are copied to the committed tree."""
-    import sweep
-    from reproduce_mb import MODEL_BASED
+    from torchrl_domino.reporting import sweep
 
     out, results = tmp_path / "runs", tmp_path / "results"
     committed = results / "mb_smoke" / "pendulum_m_l" / "domino" / "seed0.json"
@@ -179,8 +157,9 @@ def test_a_grid_seeds_its_multirun_with_the_committed_summaries_and_commits_new_
         return type("Done", (), {"returncode": 0})()
 
     monkeypatch.setattr(sweep.subprocess, "run", fake_run)
-    MODEL_BASED.main("", ["--budget", "smoke", "--envs", "pendulum_m_l", "--methods", "domino", "none",
-                          "--seeds", "0", "--out", str(out), "--results", str(results)])  # fmt: skip
+    argv = ["--budget", "smoke", "--envs", "pendulum_m_l", "--methods", "domino", "none", "--seeds", "0",
+            "--out", str(out), "--results", str(results)]  # fmt: skip
+    run_benchmark("reproduce_mb", argv)
     (command,) = commands
     assert command[3:8] == ["-m", "recipe=mb_domino,mb_none", "env=pendulum_m_l", "seed=0", "budget=smoke"]
     assert f"hydra.sweep.dir={out}" in command and "hydra/launcher=joblib" in command
@@ -189,7 +168,7 @@ def test_a_grid_seeds_its_multirun_with_the_committed_summaries_and_commits_new_
     assert (results / "mb_smoke" / "pendulum_m_l" / "none" / "seed0.json").is_file()
 
 
-def test_a_method_without_adaptive_planning_is_named_so_and_listed_after_the_method(tmp_path):
+def test_a_method_without_adaptive_planning_is_named_so_and_listed_after_the_method(write_summary, tmp_path):
     for recipe in ("mb_tmcl_noadapt", "mb_ria", "mb_tmcl", "mb_domino_noadapt", "mb_domino"):
         write_summary(tmp_path / recipe / "results.json", "mb", recipe, "pendulum_m_l", 0, [(-300, -400)])
     rows = [line.split(" | ")[1] for line in report(find_runs([tmp_path])).splitlines()[2:]]
@@ -202,7 +181,7 @@ def test_a_method_without_adaptive_planning_is_named_so_and_listed_after_the_met
     ]
 
 
-def test_each_method_gets_its_share_of_the_oracles_margin_over_no_context(tmp_path):
+def test_each_method_gets_its_share_of_the_oracles_margin_over_no_context(write_summary, tmp_path):
     for recipe, returns in (
         ("mb_oracle", (-200, -300)),
         ("mb_none", (-600, -300)),
@@ -222,7 +201,7 @@ def test_each_method_gets_its_share_of_the_oracles_margin_over_no_context(tmp_pa
     )
 
 
-def test_pearl_at_another_budget_joins_ppos_table_with_its_budget_named(tmp_path, monkeypatch):
+def test_pearl_at_another_budget_joins_ppos_table_with_its_budget_named(write_summary, tmp_path, monkeypatch):
     for recipe, returns in (("ppo_oracle", (-200, -300)), ("ppo_none", (-600, -700))):
         write_summary(tmp_path / "paper" / recipe / "seed0.json", "ppo", recipe, "pendulum_m_l", 0, [returns])
     write_summary(
@@ -251,7 +230,7 @@ def test_pearl_at_another_budget_joins_ppos_table_with_its_budget_named(tmp_path
     assert "PEARL [budget=medium]" in document.read_text()
 
 
-def test_a_margin_inside_the_seed_spread_gets_no_share(tmp_path):
+def test_a_margin_inside_the_seed_spread_gets_no_share(write_summary, tmp_path):
     # train: the oracle 10 ahead of no context with seed spreads of 141 (Welch's p = 0.95); test:
     # 100 ahead with spreads of 1 (p < 0.001)
     for recipe, seeds in (
@@ -267,7 +246,7 @@ def test_a_margin_inside_the_seed_spread_gets_no_share(tmp_path):
     assert lines[-1] == "| pendulum_m_l | PPO+DOMINO | 2 | — | 0.50 | — | 0.50 |"
 
 
-def test_a_variant_shares_the_margin_of_its_own_oracle_and_no_context(tmp_path):
+def test_a_variant_shares_the_margin_of_its_own_oracle_and_no_context(write_summary, tmp_path):
     eight_envs = ("env.num_envs=8",)
     for recipe, extra, train in [
         ("ppo_oracle", (), -300),

@@ -8,7 +8,7 @@ import math
 
 import pytest
 import torch
-from test_context_batch_sampler import K1, F, H, make_sampler, make_traj
+from synthetic_steps import K1, F, H, make_sampler, make_traj
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_domino import keys

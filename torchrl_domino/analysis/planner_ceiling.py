@@ -36,6 +36,7 @@ import domino_envs
 from torchrl_domino.analysis.loading import AnalysisError
 from torchrl_domino.analysis.simulator import SCORERS, MujocoState, is_mujoco, make_scorer
 from torchrl_domino.planners.optimizer import Objective, cem_optimize
+from torchrl_domino.training.config.checks import compose_config, group_options
 from torchrl_domino.utils.checks import check_positive_ints
 
 
@@ -192,3 +193,15 @@ def ceiling_episode(
         steps=steps,
         terminated=bool(terminated),
     )
+
+
+def budget_config(budget: str, env_name: str):
+    """``budget``'s model-based config of the env: the planner's sizes, evaluation counts, evaluation
+    episode length and the env's physics options (``env.mass_scales``)."""
+    if f"mb_{budget}" not in group_options("algo_budget"):
+        model_based = [o.removeprefix("mb_") for o in group_options("algo_budget") if o.startswith("mb_")]
+        raise AnalysisError(
+            f"--budget={budget} is not a model-based budget; choose one of {', '.join(model_based)}"
+        )
+    env = [f"env={env_name}"] if env_name in group_options("env") else []
+    return compose_config(["algo=mb", f"budget={budget}", *env, "logger=none"])

@@ -1,7 +1,7 @@
 """Run summaries: a finished run's ``results.json`` (or its committed copy, ``seed<k>.json``) read into a
 :class:`RunSummary` that knows its place in a grid (algo, budget, env, method, variant, seed) from the
 choices and overrides it records, not from where the file lies. ``python -m torchrl_domino.reporting.report``
-tables them; ``benchmarks/sweep.py`` finds which runs of a grid have finished."""
+tables them; :mod:`torchrl_domino.reporting.sweep` finds which runs of a grid have finished."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """A reproduction grid as one Hydra multirun, with committed summaries so it resumes on any machine.
 
-The reproduction scripts (``reproduce_mb.py``, ``reproduce_ppo.py``) are presets of :class:`Grid`: a
-recipe family, a budget, the default envs × methods × seeds. Running one is running
+The reproduction scripts (``benchmarks/reproduce_mb.py``, ``benchmarks/reproduce_ppo.py``) are presets of
+:class:`Grid`: a recipe family, a budget, the default envs × methods × seeds. Running one is running
 
     python -m torchrl_domino.train -m recipe=<algo>_<m1>,<algo>_<m2> env=<e1>,<e2> seed=0,1,2 \
         budget=<budget> logger=csv progress=false hydra.sweep.dir=benchmarks/runs/<algo>_<budget>
@@ -29,10 +29,11 @@ from omegaconf import OmegaConf
 
 from torchrl_domino.reporting.report import find_runs, report
 from torchrl_domino.training.config.groups import CONFIG_NAME, RECIPES_DIR
+from torchrl_domino.training.run.provenance import PACKAGE_DIR
 from torchrl_domino.training.run.run_dir import multirun_subdir
 from torchrl_domino.utils.machine import machine_header
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = PACKAGE_DIR.parent  # the checkout: its results/ and benchmarks/runs/
 RESULTS = ROOT / "results"
 REPORTING = ("logger=csv", "progress=false")  # how the sweep's runs report: no wandb, no bars in logs
 

@@ -1,16 +1,11 @@
 """The benchmarks' own logic: identifiability's summary lines and variants, on data written by hand;
 pearl_step's plain step against the trainer's, at small sizes, and its paper-budget arithmetic."""
 
-import sys
-from pathlib import Path
-
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 
 def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap():
-    from identifiability import summary_lines
+    from torchrl_domino.analysis.identifiability import summary_lines
 
     def run(method, r2_mass, r2_length, multi, steps=1000, encoder="set", gaps=(0.5, 0.8)):
         probes = {"ridge": {"mass": {"held_out": r2_mass}, "length": {"held_out": r2_length}}, "mlp": {}}
@@ -43,8 +38,7 @@ def test_identifiability_summary_lines_use_the_default_domino_and_the_oracle_gap
 
 
 def test_the_benchmark_summarises_the_encoder_the_recipes_default_to():
-    from identifiability import DEFAULT_ENCODER
-
+    from torchrl_domino.analysis.identifiability import DEFAULT_ENCODER
     from torchrl_domino.training.config.checks import compose_config
 
     assert compose_config(["logger=none"]).encoder.architecture == DEFAULT_ENCODER
@@ -53,7 +47,7 @@ def test_the_benchmark_summarises_the_encoder_the_recipes_default_to():
 def test_identifiability_variants_apply_where_they_mean_something_and_name_their_runs(tmp_path):
     from argparse import Namespace
 
-    from identifiability import parse_variant, planned_runs, result_path
+    from torchrl_domino.analysis.identifiability import parse_variant, planned_runs, result_path
 
     weight, longer = parse_variant("infonce_weight=0.3"), parse_variant("history_len=30")
     assert longer == {"history_len": 30} and isinstance(longer["history_len"], int)
@@ -84,7 +78,13 @@ def test_identifiability_variants_apply_where_they_mean_something_and_name_their
 
 
 def test_the_plain_pearl_step_moves_the_weights_as_the_trainer_does(tmp_path):
-    from pearl_step import TOLERANCE, PlainPEARLStep, build, check_agreement, paper_budget
+    from torchrl_domino.benchmarking.pearl_step import (
+        TOLERANCE,
+        PlainPEARLStep,
+        build,
+        check_agreement,
+        paper_budget,
+    )
 
     small = ["algo.hidden_sizes=[32,32]", "algo.encoder_hidden_sizes=[16]", "algo.meta_batch=3",
              "algo.batch_size=8", "algo.embedding_batch_size=4"]  # fmt: skip
@@ -100,7 +100,7 @@ def test_the_plain_pearl_step_moves_the_weights_as_the_trainer_does(tmp_path):
 
 
 def test_identifiability_spread_table_gives_mean_and_std_over_seeds_and_each_heads_term():
-    from identifiability import spread_table
+    from torchrl_domino.analysis.identifiability import spread_table
 
     def run(seed, mass, gap, heads, multi_step_mse):
         probes = {
@@ -125,9 +125,10 @@ def test_the_gymnasium_floor_runs_the_trainers_own_policy(tmp_path):
     """ppo_throughput's hand-written loop acts as the PPO actor does: the same deterministic action
     from the same observation and history, and the TanhNormal log-probability written out."""
     import torch
-    from ppo_throughput import GymnasiumLoop, build_ppo_trainer
     from tensordict import TensorDict
     from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_domino.benchmarking.ppo_throughput import GymnasiumLoop, build_ppo_trainer
 
     trainer = build_ppo_trainer("pendulum_m_l", tmp_path)
     try:
@@ -159,9 +160,9 @@ def test_the_ppo_diagnostics_score_a_runs_critic_and_its_use_of_the_context(tmp_
     """critic_fit and context_use on a smoke PPO+oracle run: the critic's explained variance on fresh
     batches, and the return under each way of giving the context."""
     import torch
-    from context_use import WAYS, context_use
-    from critic_fit import critic_fit
 
+    from torchrl_domino.analysis.context_use import WAYS, context_use
+    from torchrl_domino.analysis.critic_fit import critic_fit
     from torchrl_domino.analysis.loading import load_run
 
     run_dir = tmp_path / "run"

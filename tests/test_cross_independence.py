@@ -4,9 +4,6 @@ and the per-head estimates the updater logs."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 from tensordict import TensorDict
@@ -186,8 +183,7 @@ def test_cca_separates_two_independent_gains_into_one_head_each_when_the_ceiling
     machine's thread count (docs/results.md, "Two gains"). With K = 16 or in-batch negatives the same
     loss lets one head carry everything and the other nothing (docs/results.md), because
     I(g₁, g₂; T) ≥ I(g₁; T) + I(g₂; T) for independent gains."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from two_gains import Row, train_two_heads
+    from torchrl_domino.analysis.two_gains import Row, train_two_heads
 
     matrix = train_two_heads(Row("cca", "sampled", 1)).per_head
     best = matrix.argmax(0)
@@ -205,8 +201,7 @@ def test_factor_sharing_positives_separate_the_two_gains_where_setting_positives
     same-setting positives on the same grid mixes them (gap −0.15). The positives decide which head
     holds which gain; the cross term removes the rest (with ``floor`` or ``none`` both heads read both:
     docs/components.md)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from two_gains import Row, gap, train_two_heads
+    from torchrl_domino.analysis.two_gains import Row, gap, train_two_heads
 
     factored = train_two_heads(Row("cca", "in_batch", 0, 1.0, "shared_factor"), steps=400).per_head
     assert gap(factored) >= 0.8, factored

@@ -2,16 +2,11 @@
 ``benchmarks/train_step.py``, the one-call encoding in the InfoNCE loss, and bfloat16 autocast."""
 
 import copy
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from train_step import PlainStep, build, check_agreement, raw_batch
-
+from torchrl_domino.benchmarking.train_step import PlainStep, build, check_agreement, raw_batch
 from torchrl_domino.training import ContextModelUpdater
 
 

@@ -1,4 +1,4 @@
-"""One PEARL gradient step: our ``PEARLTrainer._update`` against the same step in plain PyTorch, and the
+"""One PEARL gradient step: our ``PEARLTrainer.update`` against the same step in plain PyTorch, and the
 hours of gradient steps a paper-budget run takes at the measured speed.
 
 Both contenders take PEARL's step at the recipe's paper sizes (``recipe=pearl budget=paper``: a meta-batch

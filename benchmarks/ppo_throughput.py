@@ -75,20 +75,20 @@ def main() -> None:
         trainer = build_ppo_trainer(args.env, Path(run_dir), args.num_envs)
         factory = trainer.env_factory
         rollout_len = trainer.frames_per_batch // factory.num_envs
-        settings = trainer._train_settings + trainer._test_settings
+        settings = [*trainer.evaluated_settings["train"], *trainer.evaluated_settings["test"]]
         eval_steps = len(settings) * factory.episode_len
         print(
             f"{factory.env_id}: {factory.num_envs} envs x {rollout_len} steps a rollout; evaluation "
             f"{len(settings)} settings x {factory.episode_len} steps; torch threads {torch.get_num_threads()}"
         )
-        vector_eval = trainer._evaluation_env_built()
+        vector_eval = trainer.evaluation_env()
         serial_eval = before_evaluation_env(trainer)
         parallel = before_collection_env(trainer)
         floor_collect = GymnasiumLoop(trainer, None, seed=0)
         floor_eval = GymnasiumLoop(trainer, settings, seed=1)
         contenders = {
             ("collection", "vector (ours)"): collector_round(
-                trainer._env_built(), trainer.actor, trainer.frames_per_batch
+                trainer.collection_env(), trainer.actor, trainer.frames_per_batch
             ),
             ("collection", "batched envs (before)"): collector_round(
                 parallel, trainer.actor, trainer.frames_per_batch

@@ -3,7 +3,13 @@
 import pytest
 
 from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.checks import (
+    check_fractions,
+    check_non_negative,
+    check_positive_floats,
+    check_positive_ints,
+    defaults_of,
+)
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.0, True, None, "8"])
@@ -35,3 +41,27 @@ def test_a_caller_may_raise_its_own_value_error():
 
     with pytest.raises(OptionError, match=r"^--stride=0 must be a positive int$"):
         check_positive_ints("--", error=OptionError, stride=0)
+
+
+@pytest.mark.parametrize(
+    ("check", "good", "bad", "message"),
+    [
+        (check_positive_floats, [1e-4, 3], [0.0, -1.0, float("nan"), True, "0.1"], "a number > 0"),
+        (check_non_negative, [0.0, 2.5], [-1e-9, float("nan"), False, None], "a number >= 0"),
+        (check_fractions, [0.0, 0.99, 1], [-0.1, 1.01, float("nan"), True], r"a number in \[0, 1\]"),
+    ],
+)
+def test_the_number_checks_name_the_value_and_the_range(check, good, bad, message):
+    for value in good:
+        check("algo.", value=value)
+    for value in bad:
+        with pytest.raises(ValueError, match=rf"^algo\.value=.* must be {message}$"):
+            check("algo.", value=value)
+
+
+def test_defaults_of_fills_what_a_partial_leaves_out():
+    def build(*, lr: float = 1e-3, gamma: float = 0.99, depth: int = 2) -> None: ...
+
+    def check(*, lr: float, gamma: float) -> None: ...
+
+    assert defaults_of(build, check, {"lr": 5.0}) == {"lr": 5.0, "gamma": 0.99}

@@ -190,7 +190,7 @@ def test_anchors_at_episode_starts_have_masked_histories_down_to_an_empty_one():
     window_t = batch[keys.WINDOW, keys.OBSERVATION][:, 0, 1].long()
     assert torch.equal(window_t[valid < H], valid[valid < H])
     assert sampler.min_trajectory_len == F
-    with pytest.raises(ValueError, match=r"min_history must be an int in \[0, history_len=4\], got 5"):
+    with pytest.raises(ValueError, match=r"min_history=5 must be an int in \[0, history_len=4\]"):
         make_sampler(make_buffer(), min_history=H + 1)
 
 

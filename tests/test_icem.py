@@ -116,7 +116,7 @@ def test_icem_carries_shifted_elites_between_calls_and_forgets_them_on_reset():
 @pytest.mark.parametrize(
     ("knob", "value", "message"),
     [
-        ("optimizer", "mppi", "optimizer='mppi' is not allowed; choose one of ('cem', 'icem')"),
+        ("optimizer", "mppi", "optimizer='mppi' is not allowed; choose one of cem, icem"),
         ("noise_beta", -1.0, "noise_beta=-1.0 must be in [0, 5]"),
         ("keep_elite_frac", 1.5, "keep_elite_frac=1.5 must be in [0, 1]"),
         ("population_decay", 0.5, "population_decay=0.5 must be >= 1"),

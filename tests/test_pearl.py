@@ -261,7 +261,7 @@ def test_pearl_learns_to_beat_a_random_policy_on_an_easy_setting(tmp_path):
         prior_steps=200, posterior_steps=200, train_steps_per_iteration=400, lr=1e-3, eval_every=10**6,
         progress=False, train_settings=[nominal],  # the easy setting: one training setting
     )  # fmt: skip
-    trainer._train_settings, trainer._test_settings = [nominal] * 4, []  # four evaluation episodes
+    trainer.evaluated_settings = {"train": [nominal] * 4, "test": []}  # four evaluation episodes
     env = factory.evaluation_env([nominal] * 4)
     env.set_seed(trainer.seed + 1_000_003)  # the evaluation's seed: the same four initial states
     rollout, valid = rollout_first_episodes(env, None, 200, progress=False)  # None: random actions

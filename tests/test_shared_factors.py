@@ -101,7 +101,11 @@ def test_the_loss_scores_each_head_against_its_own_positive(negatives):
 
 def test_the_preset_and_the_refusals():
     model = build_context_model("domino_factored", obs_dim=3, act_dim=1, num_confounders=2)
-    assert model.loss.sampler_options == {"draw_negatives": True, "positives": "shared_factor"}
+    assert model.loss.sampler_options == {
+        "contrastive": True,
+        "draw_negatives": True,
+        "positives": "shared_factor",
+    }
     assert build_context_model("domino", 3, 1, 2).loss.sampler_options["positives"] == "setting"
     with pytest.raises(ValueError, match="preset 'mino' has 1 context vector"):
         build_context_model("mino", 3, 1, 2, positives="shared_factor")

@@ -509,8 +509,8 @@ def test_the_envs_each_algorithm_builds_are_flat_and_raise_no_torchrl_warning(re
         else:
             cfg = compose_config([f"recipe={recipe}", "budget=smoke", "logger=none", "progress=false"])
             trainer = build_trainer(cfg, tmp_path)
-            built = [trainer._env_built(), trainer._evaluation_env_built()] if recipe == "ppo_none" else []
-            envs = [*built, trainer._evaluation_env()] if recipe == "pearl" else built
+            built = [trainer.collection_env(), trainer.evaluation_env()] if recipe == "ppo_none" else []
+            envs = [*built, trainer.evaluation_env()] if recipe == "pearl" else built
             envs += [trainer.with_context(trainer.env_factory.collection_env())]
     for env in envs:
         assert not isinstance(env.base_env, TransformedEnv)  # one TransformedEnv over the gym env

@@ -145,8 +145,8 @@ def test_batched_evaluation_equals_the_settings_one_by_one(tmp_path, smoke):
 
     cfg = compose_config(["recipe=ppo_domino", *smoke, "logger=none", "env.episode_len=30"])
     trainer = build_trainer(cfg, tmp_path)
-    train, test = trainer._train_settings, trainer._test_settings
-    batched = trainer.evaluate_policy(trainer._evaluation_env_built(), trainer.actor, train, test)
+    train, test = trainer.evaluated_settings["train"], trainer.evaluated_settings["test"]
+    batched = trainer.evaluate_policy(trainer.evaluation_env(), trainer.actor, train, test)
     seed = trainer.seed
     for i, (split, setting) in enumerate([("train", s) for s in train] + [("test", s) for s in test]):
         trainer.seed = seed + i  # copy i of the batched evaluation was seeded with its seed + i

@@ -49,7 +49,7 @@ def context_use(run_dir: Path, episodes: int, seed: int) -> dict[str, dict[str, 
     """``{way: {split: (mean return, its standard error over episodes)}}`` of ``run_dir``'s policy."""
     run = load_run(run_dir)
     trainer = run.trainer
-    env = trainer._evaluation_env_built()
+    env = trainer.evaluation_env()
     ways = ways_for(trainer.encoder)
     scores = {}
     for way in ways:
@@ -57,7 +57,11 @@ def context_use(run_dir: Path, episodes: int, seed: int) -> dict[str, dict[str, 
         per_episode: dict[str, list[float]] = {"train": [], "test": []}
         for episode in range(episodes):
             results = trainer.evaluate_policy(
-                env, policy, trainer._train_settings, trainer._test_settings, seed=seed + episode
+                env,
+                policy,
+                trainer.evaluated_settings["train"],
+                trainer.evaluated_settings["test"],
+                seed=seed + episode,
             )
             for split in per_episode:
                 per_episode[split].append(

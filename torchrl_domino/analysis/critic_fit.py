@@ -18,7 +18,7 @@ def critic_fit(run_dir: Path, batches: int, seed: int) -> dict[str, float]:
     run = load_run(run_dir)
     trainer = run.trainer
     torch.manual_seed(seed)
-    env = trainer._env_built()
+    env = trainer.collection_env()
     env.set_seed(seed)
     collector = trainer.collector(env, batches)
     scale = trainer.return_scaler.scale if trainer.return_scaler is not None else 1.0  # the critic's unit

@@ -18,18 +18,20 @@ from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
-from torch import Tensor, nn
 
 import torchrl_domino  # noqa: F401  (registers the envs)
-from torchrl_domino import keys
 from torchrl_domino.analysis.probing import (
     collect_random_episodes,
+    context_sampler,
     episode_contexts,
+    mlp_predict,
     per_head_r2,
+    r2_scores,
     ridge_r2,
     train_context_model,
+    train_supervised_encoder,
+    with_history,
 )
-from torchrl_domino.data import ContextBatchSampler, replay_buffer_of
 from torchrl_domino.modules import ContextEncoder, OracleContextEncoder
 from torchrl_domino.objectives import ContextModel, build_context_model
 from torchrl_domino.objectives.cross_estimators import check_cross_estimator
@@ -40,7 +42,6 @@ from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.envs import env_info
 from torchrl_domino.training.evaluation import prediction_errors
 from torchrl_domino.training.run.provenance import PACKAGE_DIR, source_commit
-from torchrl_domino.transforms import rebuild_history
 
 RESULTS = PACKAGE_DIR.parent / "results" / "identifiability"  # in the checkout
 
@@ -143,11 +144,6 @@ def collect(
     }
 
 
-def with_history(data: TensorDictBase, history_len: int) -> TensorDictBase:
-    history, mask = rebuild_history(data, history_len)
-    return data.clone(False).set(keys.HISTORY, history).set(keys.HISTORY_MASK, mask)
-
-
 def parse_variant(text: str) -> dict[str, float | str]:
     """``"infonce_weight=0.3,history_len=30"`` -> ``{"history_len": 30, "infonce_weight": 0.3}``; ``""``
     is the preset's defaults; ``negatives=in_batch`` keeps its word."""
@@ -222,82 +218,11 @@ def train(
     if method == "untrained":
         return {}
     if method == "supervised":
-        return train_supervised(model, data, steps, seed, history_len)
-    sampler = ContextBatchSampler(
-        replay_buffer_of(data),
-        history_len=history_len,
-        num_negatives=num_negatives,
-        batch_size=128,
-        drop_short_trajectories=True,
-        contrastive=model.loss.infonce_loss is not None,
-        **model.loss.sampler_options,
-        min_history=min_history,
-        generator=torch.Generator().manual_seed(seed),
+        return train_supervised_encoder(model.context_encoder, data, steps, seed, history_len)
+    sampler = context_sampler(
+        model, data, history_len, num_negatives, batch_size=128, seed=seed, min_history=min_history
     )
     return train_context_model(model, sampler, steps, progress=False)
-
-
-def train_supervised(
-    model: ContextModel, data: TensorDictBase, steps: int, seed: int, history_len: int
-) -> dict[str, float]:
-    """The encoder alone, its context regressed on the standardised true confounders (the reference)."""
-    full = with_history(data, history_len)
-    target = full[keys.CONFOUNDERS].float()
-    mean, std = target.mean(0), target.std(0).clamp_min(1e-6)
-    encoder = model.context_encoder
-    optimizer = torch.optim.Adam(encoder.parameters(), lr=1e-3)
-    generator = torch.Generator().manual_seed(seed)
-    loss = torch.zeros(())
-    for _ in range(steps):
-        rows = torch.randint(0, full.shape[0], (128,), generator=generator)
-        predicted = encoder.module(full[keys.HISTORY][rows], full[keys.HISTORY_MASK][rows]).flatten(1)
-        loss = (predicted - (target[rows] - mean) / std).pow(2).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    return {"loss_supervised": float(loss.detach())}
-
-
-@torch.no_grad()
-def contexts(model: ContextModel, data: TensorDictBase, history_len: int) -> tuple[Tensor, Tensor]:
-    """Contexts ``[M, N, m]`` of full histories every 5th step and their confounders ``[M, n]``."""
-    context, confounders, _ = episode_contexts(model.context_encoder, data, history_len)
-    return context.float(), confounders.float()
-
-
-def mlp_probe(train_x: Tensor, train_y: Tensor, test_x: Tensor, categorical: bool, seed: int = 0) -> Tensor:
-    """A 64-64 MLP on standardised features: predicted targets (regression) or classes."""
-    torch.manual_seed(seed)
-    mean, std = train_x.mean(0), train_x.std(0).clamp_min(1e-6)
-    train_x, test_x = (train_x - mean) / std, (test_x - mean) / std
-    if categorical:
-        classes, labels = train_y.unique(return_inverse=True)
-        out = classes.numel()
-    else:
-        y_mean, y_std = train_y.mean(), train_y.std().clamp_min(1e-6)
-        labels, out = (train_y - y_mean) / y_std, 1
-    net = nn.Sequential(
-        nn.Linear(train_x.shape[1], 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, out)
-    )
-    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
-    for _ in range(400):
-        prediction = net(train_x)
-        if categorical:
-            loss = nn.functional.cross_entropy(prediction, labels)
-        else:
-            loss = (prediction.squeeze(-1) - labels).pow(2).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    with torch.no_grad():
-        prediction = net(test_x)
-    return classes[prediction.argmax(-1)] if categorical else prediction.squeeze(-1) * y_std + y_mean
-
-
-def r2(predicted: Tensor, target: Tensor) -> float:
-    return float(
-        1 - (predicted - target).pow(2).sum() / (target - target.mean()).pow(2).sum().clamp_min(1e-12)
-    )
 
 
 def probe_scores(
@@ -305,20 +230,21 @@ def probe_scores(
 ) -> dict:
     """Ridge and MLP probe scores per confounder, on held-out train-setting and on test-setting episodes,
     and the per-head ridge matrix (held-out train settings)."""
-    train_c, train_y = contexts(model, data["train"], history_len)
+    train_c, train_y, _ = episode_contexts(model.context_encoder, data["train"], history_len)
     scores: dict = {"ridge": {}, "mlp": {}, "accuracy": {}}
     for split in ("held_out", "test"):
-        test_c, test_y = contexts(model, data[split], history_len)
+        test_c, test_y, _ = episode_contexts(model.context_encoder, data[split], history_len)
         ridge = ridge_r2(train_c.flatten(1), train_y, test_c.flatten(1), test_y)
         for i, name in enumerate(names):
             if name in CATEGORICAL:
                 if split == "held_out":
-                    classes = mlp_probe(train_c.flatten(1), train_y[:, i], test_c.flatten(1), True)
+                    classes = mlp_predict(train_c.flatten(1), train_y[:, i], test_c.flatten(1), True)
                     scores["accuracy"][name] = float((classes == test_y[:, i]).float().mean())
                 continue
             scores["ridge"].setdefault(name, {})[split] = float(ridge[i])
-            predicted = mlp_probe(train_c.flatten(1), train_y[:, i], test_c.flatten(1), False)
-            scores["mlp"].setdefault(name, {})[split] = r2(predicted, test_y[:, i])
+            predicted = mlp_predict(train_c.flatten(1), train_y[:, i], test_c.flatten(1), False)
+            mlp_r2 = r2_scores(predicted[:, None], test_y[:, i, None])[0]
+            scores["mlp"].setdefault(name, {})[split] = float(mlp_r2)
         if split == "held_out" and train_c.shape[1] > 1:
             matrix = per_head_r2(train_c, train_y, test_c, test_y).tolist()
             scores["per_head"] = matrix

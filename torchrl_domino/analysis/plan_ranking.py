@@ -8,8 +8,8 @@ measures that ranking directly, at states the run's own planner visits:
 1. at a state ``s_t`` of a collected episode, with the history the planner saw there, draw candidate
    plans ``[K, T, a]``: the planner's own CEM plan from ``s_t``, the actions the episode really took next,
    that CEM plan under Gaussian noise of several scales, and uniform random plans;
-2. score each with the model exactly as the planner does (:func:`predicted_returns`, the same context,
-   head choice and particles), for every horizon prefix ``h <= T``;
+2. score each with the model exactly as the planner does (``ContextCEMPlanner.objective``: the same
+   context, head choice, particles and compute dtype), for every horizon prefix ``h <= T``;
 3. execute each open-loop in the real simulator restored to ``s_t`` (the setting's physics), and sum the
    real rewards of the same prefixes;
 4. per state: the Spearman rank correlation of predicted and real returns over the candidates, the
@@ -41,7 +41,6 @@ from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.analysis.simulator import open_loop_returns
 from torchrl_domino.modules import encode_context
 from torchrl_domino.planners import ContextCEMPlanner
-from torchrl_domino.planners.rollout import model_step, rollout_objective
 from torchrl_domino.utils.checks import check_positive_ints
 
 
@@ -216,13 +215,7 @@ def _rank_state(
     cem_plan = planner.plan(obs, context, heads, middle.clone()).solution[0]
     executed = episode[t : t + planner.horizon].get(keys.ACTION).float()
     plans, kinds = candidates.draw(cem_plan, executed, planner.action_low, planner.action_high, generator)
-    compute_dtype = planner.compute_choice.autocast_dtype
-    step_fn = model_step(
-        run.dynamics, context, heads, 1, planner.num_particles, compute_dtype, planner.generator
-    )
-    objective = rollout_objective(
-        obs, step_fn, run.info.reward_fn, run.info.done_fn, planner.num_particles, compute_dtype
-    )
+    objective = planner.objective(obs, context, heads)  # the planner's own scoring
     predicted = np.stack([objective(plans[None, :, :h])[0].numpy() for h in horizons])
     start = obs[0].double().numpy()
     real = restore.returns(start, plans.double().numpy(), horizons)

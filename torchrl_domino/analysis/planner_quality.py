@@ -34,7 +34,6 @@ from torchrl_domino.analysis.collecting import collect_episodes
 from torchrl_domino.analysis.loading import AnalysisError, LoadedRun
 from torchrl_domino.planners import ContextCEMPlanner
 from torchrl_domino.planners.optimizer import PlanResult
-from torchrl_domino.planners.rollout import model_step, rollout_objective
 from torchrl_domino.training.model_based.steps import build_planner
 
 
@@ -158,19 +157,12 @@ class ExternalOptimizerPlanner(ContextCEMPlanner):
         carried_elites: Tensor | None = None,
         carried: Tensor | None = None,
     ) -> PlanResult:
-        dtype = self.compute_choice.autocast_dtype
         solutions = []
         for env in range(obs.shape[0]):
             one = slice(env, env + 1)
             env_context = None if context is None else context[one]
             env_heads = None if heads is None else heads[one]
-            step_fn = model_step(
-                self.dynamics, env_context, env_heads, 1, self.num_particles, dtype, self.generator,
-                self.particle_noise,
-            )  # fmt: skip
-            objective = rollout_objective(
-                obs[one], step_fn, self.reward_fn, self.done_fn, self.num_particles, dtype
-            )
+            objective = self.objective(obs[one], env_context, env_heads)
             fresh = carried is None or not bool(carried[env])
             optimizer = self._optimizer(env, fresh)
             solution = optimizer.optimize(partial(self._score, objective), x0=mean[env])

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
-from torch import Tensor
+from torch import Tensor, nn
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
@@ -64,6 +64,30 @@ def collect_random_episodes(
     return data
 
 
+def context_sampler(
+    model: ContextModel,
+    data: TensorDictBase,
+    history_len: int,
+    num_negatives: int,
+    batch_size: int,
+    seed: int,
+    **options,
+) -> ContextBatchSampler:
+    """The batch sampler ``model``'s loss reads, over flat stored steps ``data`` ``[S]``: the draws its
+    terms need (``DominoLoss.sampler_options``), short trajectories dropped; ``options`` go to
+    :class:`~torchrl_domino.data.ContextBatchSampler` (e.g. ``min_history``, ``future_len``)."""
+    return ContextBatchSampler(
+        replay_buffer_of(data),
+        history_len=history_len,
+        num_negatives=num_negatives,
+        batch_size=batch_size,
+        generator=torch.Generator().manual_seed(seed),
+        drop_short_trajectories=True,
+        **model.loss.sampler_options,
+        **options,
+    )
+
+
 def train_context_model(
     model: ContextModel,
     sampler: ContextBatchSampler,
@@ -94,6 +118,63 @@ def episode_contexts(
     chosen = mask.all(-1) & (torch.arange(data.shape[0]) % stride == 0)
     rows = data[chosen].set(keys.HISTORY, history[chosen]).set(keys.HISTORY_MASK, mask[chosen])
     return encode_context(encoder, rows), rows[keys.CONFOUNDERS], rows[keys.TRAJ_IDS]
+
+
+def mlp_predict(train_x: Tensor, train_y: Tensor, test_x: Tensor, categorical: bool, seed: int = 0) -> Tensor:
+    """A 64-64 MLP probe fitted on ``train_x [M, d] -> train_y [M]`` (standardised features), at ``test_x``:
+    predicted targets ``[M_test]`` (regression) or classes (``categorical``)."""
+    torch.manual_seed(seed)
+    mean, std = train_x.mean(0), train_x.std(0).clamp_min(1e-6)
+    train_x, test_x = (train_x - mean) / std, (test_x - mean) / std
+    if categorical:
+        classes, labels = train_y.unique(return_inverse=True)
+        out = classes.numel()
+    else:
+        y_mean, y_std = train_y.mean(), train_y.std().clamp_min(1e-6)
+        labels, out = (train_y - y_mean) / y_std, 1
+    net = nn.Sequential(
+        nn.Linear(train_x.shape[1], 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, out)
+    )
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
+    for _ in range(400):
+        prediction = net(train_x)
+        if categorical:
+            loss = nn.functional.cross_entropy(prediction, labels)
+        else:
+            loss = (prediction.squeeze(-1) - labels).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        prediction = net(test_x)
+    return classes[prediction.argmax(-1)] if categorical else prediction.squeeze(-1) * y_std + y_mean
+
+
+def with_history(data: TensorDictBase, history_len: int) -> TensorDictBase:
+    """Flat stored steps ``data`` ``[S]`` with the history each step had (``rebuild_history``)."""
+    history, mask = rebuild_history(data, history_len)
+    return data.clone(False).set(keys.HISTORY, history).set(keys.HISTORY_MASK, mask)
+
+
+def train_supervised_encoder(
+    encoder: ContextEncoder, data: TensorDictBase, steps: int, seed: int, history_len: int
+) -> dict[str, float]:
+    """``steps`` Adam steps of the encoder alone, its context ``[B, N·m]`` regressed on the standardised
+    true confounders (the supervised reference of the identifiability benchmark); the last loss."""
+    full = with_history(data, history_len)
+    target = full[keys.CONFOUNDERS].float()
+    mean, std = target.mean(0), target.std(0).clamp_min(1e-6)
+    optimizer = torch.optim.Adam(encoder.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(seed)
+    loss = torch.zeros(())
+    for _ in range(steps):
+        rows = torch.randint(0, full.shape[0], (128,), generator=generator)
+        predicted = encoder.module(full[keys.HISTORY][rows], full[keys.HISTORY_MASK][rows]).flatten(1)
+        loss = (predicted - (target[rows] - mean) / std).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return {"loss_supervised": float(loss.detach())}
 
 
 def ridge_predict(train_x: Tensor, train_y: Tensor, test_x: Tensor, ridge: float = 1.0) -> Tensor:
@@ -218,16 +299,8 @@ def train_and_probe(
     model = build_context_model(preset, obs_dim, act_dim, len(names), history_len, **model_kwargs)
     fit_normalizers(model, train_data, history_len)
     untrained = probe_contexts(model.context_encoder, train_data, test_data, names, history_len)
-    sampler = ContextBatchSampler(
-        replay_buffer_of(train_data),
-        history_len=history_len,
-        num_negatives=num_negatives,
-        batch_size=batch_size,
-        generator=torch.Generator().manual_seed(seed),
-        contrastive=model.loss.reads_episode_pairs,
-        **model.loss.sampler_options,
-        drop_short_trajectories=True,
-        **(sampler_kwargs or {}),
+    sampler = context_sampler(
+        model, train_data, history_len, num_negatives, batch_size, seed, **(sampler_kwargs or {})
     )
     losses = train_context_model(model, sampler, steps, lr=lr, progress=progress)
     trained = probe_contexts(model.context_encoder, train_data, test_data, names, history_len)

@@ -107,7 +107,7 @@ class PlainPEARLStep:
         self.context_size = trainer.collection.embedding_batch_size
         self.kl_weight, self.reward_scale = loss.kl_weight, loss.reward_scale
         self.gamma, self.tau = float(sac.value_estimator.gamma), 1.0 - trainer.target_update.eps
-        self.alpha, self.log_alpha = float(sac._alpha), float(sac.log_alpha)
+        self.alpha, self.log_alpha = float(sac.log_alpha.exp()), float(sac.log_alpha)
         self.target_entropy = float(sac.target_entropy)
         space = trainer.actor.spec[keys.ACTION].space
         self.action_mid, self.action_half = (space.high + space.low) / 2, (space.high - space.low) / 2
@@ -199,7 +199,7 @@ def check_agreement(trainer: PEARLTrainer, plain: PlainPEARLStep, seed: int) -> 
     before = {name: [t.detach().clone() for t in ts] for name, ts in plain.tensors.items()}
     gen = torch.Generator()
     _same_draws(trainer, gen, seed)
-    ours_losses = trainer._update()
+    ours_losses = trainer.update()
     torch.manual_seed(seed)
     theirs_losses = plain.step(gen)
     ours, theirs, ours_grads = our_tensors(trainer), plain.tensors, our_tensors(trainer, grads=True)
@@ -241,7 +241,7 @@ def measure(trainer: PEARLTrainer, rounds: int, warmup: int, seed: int) -> dict[
           + ", ".join(f"{name} {value:.1e}" for name, value in gaps.items()))  # fmt: skip
     if any(value > TOLERANCE[name] for name, value in gaps.items()):
         raise SystemExit(f"the plain step does not compute ours ({gaps}): fix the benchmark")
-    contenders = {"ours": trainer._update, "plain": lambda: plain.step(gen)}
+    contenders = {"ours": trainer.update, "plain": lambda: plain.step(gen)}
     times: dict[str, list[float]] = {name: [] for name in contenders}
     for i in range(warmup + rounds):
         names = list(contenders) if i % 2 == 0 else list(contenders)[::-1]

@@ -62,7 +62,7 @@ def before_collection_env(trainer: PPOTrainer) -> TransformedEnv:
 
 def before_evaluation_env(trainer: PPOTrainer) -> TransformedEnv:
     factory = trainer.env_factory
-    settings = trainer._train_settings + trainer._test_settings
+    settings = [*trainer.evaluated_settings["train"], *trainer.evaluated_settings["test"]]
     make = partial(make_env, factory.env_id, factory.episode_len, factory.history_len)
     serial = SerialEnv(len(settings), [partial(make, settings=dict(s)) for s in settings])
     return TransformedEnv(serial, ContextTransform(trainer.encoder))
@@ -153,7 +153,7 @@ def collector_round(env, actor, frames_per_batch: int) -> Callable[[], float]:
 def update_round(trainer: PPOTrainer) -> Callable[[], float]:
     """Seconds for one PPO update (GAE, epochs × minibatches of Adam) on one collected batch."""
     collector = Collector(
-        trainer._env_built(),
+        trainer.collection_env(),
         trainer.actor,
         frames_per_batch=trainer.frames_per_batch,
         total_frames=trainer.frames_per_batch,
@@ -164,7 +164,7 @@ def update_round(trainer: PPOTrainer) -> Callable[[], float]:
 
     def run() -> float:
         start = time.perf_counter()
-        trainer._update(batch.clone())
+        trainer.update(batch.clone())
         return time.perf_counter() - start
 
     return run
@@ -173,7 +173,9 @@ def update_round(trainer: PPOTrainer) -> Callable[[], float]:
 def evaluation_round(trainer: PPOTrainer, env) -> Callable[[], float]:
     def run() -> float:
         start = time.perf_counter()
-        trainer.evaluate_policy(env, trainer.actor, trainer._train_settings, trainer._test_settings)
+        trainer.evaluate_policy(
+            env, trainer.actor, trainer.evaluated_settings["train"], trainer.evaluated_settings["test"]
+        )
         return time.perf_counter() - start
 
     return run

@@ -192,9 +192,7 @@ class ContextBatchSampler:
             or not isinstance(min_history, int)
             or not 0 <= min_history <= history_len
         ):
-            raise ValueError(
-                f"min_history must be an int in [0, history_len={history_len}], got {min_history!r}"
-            )
+            raise ValueError(f"min_history={min_history!r} must be an int in [0, history_len={history_len}]")
         self.min_history = min_history
         # Anchors are SliceSampler's draws (strict_length drops what our index drops; it returns indices
         # only; its boundary scan is cached). The contrastive draws ("same setting, another trajectory",

@@ -20,6 +20,7 @@ from torch import Tensor, nn
 from torchrl.modules import MLP
 
 from torchrl_domino.modules.normalizer import Normalizer
+from torchrl_domino.utils.checks import check_positive_ints
 
 ARCHITECTURES = ("mlp", "set")
 POOLINGS = ("mean", "attention")
@@ -102,6 +103,7 @@ class SetHistoryBody(nn.Module):
         activation: type[nn.Module] = nn.ReLU,
     ) -> None:
         super().__init__()
+        check_positive_ints(slot_features=slot_features)
         if pooling not in POOLINGS:
             raise ValueError(f"pooling={pooling!r} is not allowed; choose one of {', '.join(POOLINGS)}")
         self.pooling = pooling

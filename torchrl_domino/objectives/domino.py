@@ -84,9 +84,14 @@ class DominoLoss(LossModule):
     @property
     def sampler_options(self) -> dict[str, object]:
         """The :class:`~torchrl_domino.data.ContextBatchSampler` arguments these terms need drawn:
-        ``draw_negatives`` (:attr:`reads_sampled_negatives`) and InfoNCE's ``positives``."""
+        ``contrastive`` (:attr:`reads_episode_pairs`), ``draw_negatives`` (:attr:`reads_sampled_negatives`)
+        and InfoNCE's ``positives``; every sampler of a context model takes them from here."""
         positives = self.infonce_loss.positives if self.infonce_loss is not None else "setting"
-        return {"draw_negatives": self.reads_sampled_negatives, "positives": positives}
+        return {
+            "contrastive": self.reads_episode_pairs,
+            "draw_negatives": self.reads_sampled_negatives,
+            "positives": positives,
+        }
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass

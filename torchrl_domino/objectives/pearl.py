@@ -142,7 +142,7 @@ class PEARLLoss(LossModule):
                 "loss_alpha": self.sac.alpha_loss(log_prob).mean(),
                 "loss_kl": self.kl_weight * kl.sum(),
                 "kl": kl.detach().mean(),
-                "alpha": self.sac._alpha,
+                "alpha": self.sac.log_alpha.detach().exp(),
                 "entropy": -log_prob.mean(),
                 "z_var": var.detach().mean(),
             },

@@ -49,6 +49,7 @@ from torchrl_domino.objectives.domino import DominoLoss
 from torchrl_domino.objectives.infonce import DecomposedInfoNCELoss
 from torchrl_domino.objectives.prediction import PredictionLoss
 from torchrl_domino.objectives.relational import RelationalInterventionLoss
+from torchrl_domino.utils.checks import check_non_negative, check_positive_floats
 
 NUM_CONFOUNDERS = -1  # sentinel: one context vector per confounder
 
@@ -159,6 +160,14 @@ def build_context_model(
     :class:`~torchrl_domino.objectives.cross_estimators.CrossEstimator` object is used as it is.
     """
     preset = get_preset(preset)
+    check_positive_floats(
+        trajectory_temperature=trajectory_temperature,
+        context_temperature=context_temperature,
+        relation_temperature=relation_temperature,
+    )
+    check_non_negative(
+        infonce_weight=infonce_weight, prediction_weight=prediction_weight, relation_weight=relation_weight
+    )
     num_contexts = preset.resolve_num_contexts(num_confounders)
     positives = check_positives(preset.positives if positives is None else positives)
     cross_estimator = preset.cross_estimator if cross_estimator is None else cross_estimator

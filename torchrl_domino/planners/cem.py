@@ -18,6 +18,8 @@ horizon step and iteration, ignores terminations, and knows nothing of contexts,
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -41,7 +43,7 @@ from torchrl_domino.planners.rollout import (
     rollout_objective,
     select_heads,
 )
-from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.checks import check_positive_floats, check_positive_ints
 from torchrl_domino.utils.compute_dtype import module_device, resolve_compute_dtype
 
 
@@ -129,6 +131,7 @@ class ContextCEMPlanner(TensorDictModuleBase):
             raise ValueError(f"num_elites={num_elites} must be <= population={population}")
         if not 0.0 <= momentum < 1.0:
             raise ValueError(f"momentum={momentum} must be in [0, 1)")
+        check_positive_floats(init_var=init_var)
         check_icem(optimizer, noise_beta, keep_elite_frac, population_decay)
         low, high = torch.as_tensor(action_low).float(), torch.as_tensor(action_high).float()
         if low.shape != high.shape or not bool((low < high).all()):
@@ -214,6 +217,28 @@ class ContextCEMPlanner(TensorDictModuleBase):
     def _sample_noise(self, shape: torch.Size, like: Tensor) -> Tensor:
         return truncated_normal(shape, like, self.generator)
 
+    def objective(
+        self, obs: Tensor, context: Tensor | None, heads: Tensor | None
+    ) -> Callable[[Tensor], Tensor]:
+        """What this planner maximises from ``obs [B, o]``: candidate plans ``[B, N, T', a]`` (any
+        ``T' <= horizon``) -> their predicted returns ``[B, N]`` (float32), through this planner's model,
+        context, head choice, particles and compute dtype. :mod:`~torchrl_domino.analysis.plan_ranking`
+        scores candidates with it as the optimiser does."""
+        compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
+        step_fn = model_step(
+            self.dynamics,
+            context,
+            heads,
+            obs.shape[0],
+            self.num_particles,
+            compute_dtype,
+            self.generator,
+            self.particle_noise,
+        )
+        return rollout_objective(
+            obs, step_fn, self.reward_fn, self.done_fn, self.num_particles, compute_dtype
+        )
+
     def plan(
         self,
         obs: Tensor,
@@ -226,20 +251,7 @@ class ContextCEMPlanner(TensorDictModuleBase):
         """Runs the optimiser from ``mean [B, T, a]``: the plan to act on, the final mean and (iCEM) the
         last elites. CEM acts on its final mean and keeps no elites; ``carried_elites`` and ``carried``
         are iCEM's memory of the previous call (:func:`~torchrl_domino.planners.optimizer.icem_optimize`)."""
-        compute_dtype = self.compute_choice.autocast_dtype  # None: float32, no autocast
-        step_fn = model_step(
-            self.dynamics,
-            context,
-            heads,
-            mean.shape[0],
-            self.num_particles,
-            compute_dtype,
-            self.generator,
-            self.particle_noise,
-        )
-        objective = rollout_objective(
-            obs, step_fn, self.reward_fn, self.done_fn, self.num_particles, compute_dtype
-        )
+        objective = self.objective(obs, context, heads)
         sizes = {"population": self.population, "num_elites": self.num_elites, "iterations": self.iterations}
         bounds = (self.init_var, self.action_low, self.action_high)
         if self.optimizer == "icem":

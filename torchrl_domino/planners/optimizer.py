@@ -115,7 +115,8 @@ OPTIMIZERS = ("cem", "icem")
 
 def check_optimizer(optimizer: str) -> None:
     if optimizer not in OPTIMIZERS:
-        raise ValueError(f"planner.optimizer={optimizer!r} is not allowed; choose one of {OPTIMIZERS}")
+        allowed = ", ".join(OPTIMIZERS)
+        raise ValueError(f"planner.optimizer={optimizer!r} is not allowed; choose one of {allowed}")
 
 
 def check_noise_beta(noise_beta: float) -> None:

@@ -247,6 +247,17 @@ def env_info(env_id: str) -> EnvInfo:
     return info
 
 
+def check_evaluation_counts(eval_train_settings: int | None, eval_test_settings: int | None) -> None:
+    """Refuses an ``algo.eval_train_settings`` / ``algo.eval_test_settings`` that is neither a positive
+    int nor ``None`` (all settings), by name."""
+    check_positive_ints(
+        "algo.",
+        or_none="or null (all settings)",
+        eval_train_settings=eval_train_settings,
+        eval_test_settings=eval_test_settings,
+    )
+
+
 def evaluation_settings(space: ConfounderSpace, split: str, max_settings: int | None) -> list[dict]:
     """The settings of ``split`` to evaluate: all of them, or ``max_settings`` spread evenly over the
     split's Cartesian product (deterministic, so every iteration and every run sees the same ones)."""

@@ -20,6 +20,7 @@ def check_model_based_budget(
     episodes_per_setting: int,
     collect_chunk: int,
     contrastive: bool,
+    prediction_horizon: int = 1,
 ) -> None:
     """Refuses a non-positive count, episodes shorter than one training window, a ``collect_chunk``
     below ``episode_len`` that does not divide it (an iteration's episodes fill whole collector
@@ -32,6 +33,7 @@ def check_model_based_budget(
         future_len=future_len,
         episodes_per_setting=episodes_per_setting,
         collect_chunk=collect_chunk,
+        prediction_horizon=prediction_horizon,
     )
     episode_len = env_factory.episode_len
     window = env_factory.history_len + future_len

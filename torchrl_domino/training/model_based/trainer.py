@@ -51,6 +51,7 @@ from torchrl_domino.training.ppo.encoder_sources import encoder_source
 from torchrl_domino.training.run.checkpoint import restore_rng_states, rng_states
 from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
+from torchrl_domino.utils.checks import check_positive_floats
 
 
 @dataclass
@@ -141,6 +142,7 @@ class ModelBasedTrainer(Trainer):
         collect_chunk: int = 50,
         progress: bool = True,
     ) -> None:
+        check_positive_floats("algo.", lr=lr)  # before any env or network is built
         super().__init__(env_factory, logger, run_dir, seed, progress)
         info = self.info
         require_reward_fn(info)  # the planner scores imagined transitions with the env's exact reward
@@ -154,6 +156,7 @@ class ModelBasedTrainer(Trainer):
             episodes_per_setting,
             collect_chunk,
             contrastive,
+            prediction_horizon,
         )
         self._eval_settings = evaluation_plan(
             self.settings,
@@ -185,7 +188,6 @@ class ModelBasedTrainer(Trainer):
             batch_size=batch_size,
             drop_short_trajectories=True,  # early terminations and the cut at a batch's end
             generator=self.sampler_generator,
-            contrastive=contrastive,
             min_history=min_history,
             **context_model.loss.sampler_options,
         )

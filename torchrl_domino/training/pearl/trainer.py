@@ -40,7 +40,7 @@ from torchrl_domino.modules import make_actor
 from torchrl_domino.modules.pearl_context import make_pearl_inference, make_pearl_qvalue
 from torchrl_domino.objectives.pearl import PEARLLoss
 from torchrl_domino.training.context_updater import NonFiniteLossError
-from torchrl_domino.training.envs import DominoEnvFactory
+from torchrl_domino.training.envs import DominoEnvFactory, check_evaluation_counts
 from torchrl_domino.training.evaluation import SettingResult
 from torchrl_domino.training.pearl.collection import PEARLCollection, episodes_for, initial_pool_steps
 from torchrl_domino.training.run.checkpoint import restore_rng_states, rng_states
@@ -48,7 +48,12 @@ from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import PEARLPosterior
 from torchrl_domino.transitions import transition_dim
-from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.checks import (
+    check_fractions,
+    check_non_negative,
+    check_positive_floats,
+    check_positive_ints,
+)
 
 
 @dataclass
@@ -133,6 +138,10 @@ class PEARLTrainer(Trainer):
         )
         if posterior_steps < 0:
             raise ValueError(f"algo.posterior_steps={posterior_steps} must be 0 or more")
+        check_positive_floats("algo.", lr=lr, reward_scale=reward_scale, alpha=alpha)  # before any build
+        check_fractions("algo.", gamma=gamma, tau=tau)
+        check_non_negative("algo.", kl_weight=kl_weight)
+        check_evaluation_counts(eval_train_settings, eval_test_settings)
         super().__init__(env_factory, logger, run_dir, seed, progress)
         self.total_frames, self.eval_every = total_frames, eval_every
         self.meta_batch, self.batch_size = meta_batch, batch_size
@@ -189,8 +198,8 @@ class PEARLTrainer(Trainer):
             embedding_batch_size,
             generator,
         )
-        evaluated = self.settings(eval_train_settings, eval_test_settings)
-        self._train_settings, self._test_settings = evaluated["train"], evaluated["test"]
+        # the settings every evaluation runs, per split ("train", "test")
+        self.evaluated_settings = self.settings(eval_train_settings, eval_test_settings)
 
     @classmethod
     def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> PEARLTrainer:
@@ -204,8 +213,10 @@ class PEARLTrainer(Trainer):
         )
 
     # -- envs ----------------------------------------------------------------------------------------
-    def _evaluation_env(self) -> EnvBase:
-        settings = self._train_settings + self._test_settings
+    def evaluation_env(self) -> EnvBase:
+        """One env per evaluated setting (``evaluated_settings``' train then test), with the online
+        posterior, built once: what every evaluation plays."""
+        settings = [*self.evaluated_settings["train"], *self.evaluated_settings["test"]]
         return self.cached_env(
             "evaluation",
             lambda: self.with_context(self.env_factory.evaluation_env(settings)),
@@ -259,7 +270,7 @@ class PEARLTrainer(Trainer):
             while self.counters.frames < self.total_frames:
                 frames = self.collection.iteration(self.prior_episodes, self.posterior_episodes)
                 self.counters.frames += frames
-                scalars = self._update()
+                scalars = self.update()
                 self.counters.iterations += 1
                 bar.update(frames)
                 if self.counters.frames >= self.counters.next_eval_frames:
@@ -278,7 +289,7 @@ class PEARLTrainer(Trainer):
         after it. Every trajectory starts with a reset, so the seed is all the env state there is."""
         self.collection.env.set_seed(self.seed * 100_003 + self.counters.frames)
 
-    def _update(self) -> dict[str, float]:
+    def update(self) -> dict[str, float]:
         """``train_steps_per_iteration`` gradient steps; the mean of each logged entry."""
         settings = torch.tensor(self.replay.settings())
         sums: dict[str, float] = {}
@@ -303,8 +314,10 @@ class PEARLTrainer(Trainer):
         return {f"train/{key}": total / self.train_steps_per_iteration for key, total in sums.items()}
 
     def _evaluate_and_save(self, start: float, scalars: dict[str, float] | None = None) -> float:
-        env = self._evaluation_env()
-        results = self.evaluate_policy(env, self.actor, self._train_settings, self._test_settings)
+        env = self.evaluation_env()
+        results = self.evaluate_policy(
+            env, self.actor, self.evaluated_settings["train"], self.evaluated_settings["test"]
+        )
         start = self.record_evaluation(results, start, scalars)  # the checkpoint: a resume point
         self._reseed_collection()
         return start

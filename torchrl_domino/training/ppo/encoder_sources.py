@@ -145,7 +145,6 @@ class EncoderPretraining:
             batch_size=self.batch_size,
             drop_short_trajectories=True,
             generator=torch.Generator().manual_seed(seed + 19),
-            contrastive=contrastive,
             min_history=self.min_history,
             **model.loss.sampler_options,
         )

@@ -39,7 +39,7 @@ from torchrl_domino.modules import (
     update_input_norms,
 )
 from torchrl_domino.objectives import IterationKLPENPPOLoss
-from torchrl_domino.training.envs import DominoEnvFactory
+from torchrl_domino.training.envs import DominoEnvFactory, check_evaluation_counts
 from torchrl_domino.training.evaluation import SettingResult
 from torchrl_domino.training.ppo.encoder_sources import frozen_encoder_from_config
 from torchrl_domino.training.ppo.return_scaling import ReturnScaler
@@ -55,7 +55,13 @@ from torchrl_domino.training.run.checkpoint import CheckpointError, restore_rng_
 from torchrl_domino.training.run.logger import RunLogger, logger_from_config
 from torchrl_domino.training.trainer import Trainer
 from torchrl_domino.transforms import ContextTransform
-from torchrl_domino.utils.checks import check_positive_ints
+from torchrl_domino.utils.checks import (
+    check_fractions,
+    check_non_negative,
+    check_positive_floats,
+    check_positive_ints,
+    defaults_of,
+)
 
 PPO_LOSSES = ("klpen", "clip")
 
@@ -74,6 +80,41 @@ class PPOCounters:
 
     def add_time(self, phase: str, seconds: float) -> None:
         self.phase_seconds[phase] = self.phase_seconds.get(phase, 0.0) + seconds
+
+
+def check_ppo_hyperparameters(
+    *,
+    total_frames: int,
+    rollout_len: int,
+    epochs: int,
+    minibatches: int,
+    lr: float,
+    gamma: float,
+    lmbda: float,
+    entropy_coeff: float,
+    loss: str,
+    max_grad_norm: float | None,
+    eval_every: int,
+    eval_train_settings: int | None,
+    eval_test_settings: int | None,
+) -> None:
+    """Refuses an out-of-range PPO value (:class:`PPOTrainer`'s arguments) with one line naming it."""
+    if loss not in PPO_LOSSES:
+        raise ValueError(f"algo.loss={loss!r} is not allowed; choose one of {', '.join(PPO_LOSSES)}")
+    check_positive_ints(
+        "algo.",
+        total_frames=total_frames,
+        rollout_len=rollout_len,
+        epochs=epochs,
+        minibatches=minibatches,
+        eval_every=eval_every,
+    )
+    check_positive_floats("algo.", lr=lr)
+    check_fractions("algo.", gamma=gamma, lmbda=lmbda)
+    check_non_negative("algo.", entropy_coeff=entropy_coeff)
+    if max_grad_norm is not None:
+        check_positive_floats("algo.", max_grad_norm=max_grad_norm)
+    check_evaluation_counts(eval_train_settings, eval_test_settings)
 
 
 class PPOTrainer(Trainer):
@@ -144,16 +185,12 @@ class PPOTrainer(Trainer):
         eval_test_settings: int | None = None,
         progress: bool = True,
     ) -> None:
-        if loss not in PPO_LOSSES:
-            raise ValueError(f"algo.loss={loss!r} is not allowed; choose one of {', '.join(PPO_LOSSES)}")
-        check_positive_ints(
-            "algo.",
-            total_frames=total_frames,
-            rollout_len=rollout_len,
-            epochs=epochs,
-            minibatches=minibatches,
-            eval_every=eval_every,
-        )
+        check_ppo_hyperparameters(
+            total_frames=total_frames, rollout_len=rollout_len, epochs=epochs, minibatches=minibatches,
+            lr=lr, gamma=gamma, lmbda=lmbda, entropy_coeff=entropy_coeff, loss=loss,
+            max_grad_norm=max_grad_norm, eval_every=eval_every, eval_train_settings=eval_train_settings,
+            eval_test_settings=eval_test_settings,
+        )  # fmt: skip
         super().__init__(env_factory, logger, run_dir, seed, progress)
         self.encoder = encoder
         self.encoder_info = encoder_info or {"source": "none"}
@@ -175,7 +212,7 @@ class PPOTrainer(Trainer):
             dims = transition_dim(self.info.obs_dim, self.info.act_dim)
             num_contexts, context_dim = context_shape(encoder, env_factory.history_len, dims)
             context_size = num_contexts * context_dim
-        action_spec = self._env_built().action_spec_unbatched
+        action_spec = self.collection_env().action_spec_unbatched
         obs_dim = self.info.obs_dim
         self.actor = make_actor(
             obs_dim, context_size, action_spec, hidden_sizes, normalize_inputs=normalize_inputs
@@ -188,15 +225,18 @@ class PPOTrainer(Trainer):
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr)
         self.minibatch_generator = torch.Generator().manual_seed(seed + 3)
         self.minibatch_buffer = minibatch_buffer(self.frames_per_batch, minibatches, self.minibatch_generator)
-        evaluated = self.settings(eval_train_settings, eval_test_settings)
-        self._train_settings, self._test_settings = evaluated["train"], evaluated["test"]
+        # the settings every evaluation runs, per split ("train", "test")
+        self.evaluated_settings = self.settings(eval_train_settings, eval_test_settings)
 
     @classmethod
     def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> PPOTrainer:
         """Algorithm 2: a frozen encoder (from a run, pre-trained here, or none) and PPO over the env."""
+        build = instantiate(cfg.algo, _convert_="all")
+        # the algo's values before the encoder's pre-training, which can take minutes
+        check_ppo_hyperparameters(**defaults_of(cls.__init__, check_ppo_hyperparameters, build.keywords))
         env_factory = instantiate(cfg.env)
         encoder, encoder_info = frozen_encoder_from_config(cfg, env_factory, resuming)
-        return instantiate(cfg.algo, _convert_="all")(
+        return build(
             encoder,
             env_factory,
             logger_from_config(cfg, run_dir),
@@ -228,13 +268,17 @@ class PPOTrainer(Trainer):
         if self.return_scaler is not None and state.get("return_scaler") is not None:
             self.return_scaler.load_state_dict(state["return_scaler"])
 
-    def _env_built(self) -> EnvBase:
+    def collection_env(self) -> EnvBase:
+        """The training envs with the context and the episode-return sum, built once: what the
+        ``Collector`` steps."""
         return self.cached_env(
             "collection", lambda: self._with_context(self.env_factory.collection_env("train"), RewardSum())
         )
 
-    def _evaluation_env_built(self) -> EnvBase:
-        settings = self._train_settings + self._test_settings
+    def evaluation_env(self) -> EnvBase:
+        """One env per evaluated setting (``evaluated_settings``' train then test), with the context,
+        built once: what every evaluation plays."""
+        settings = [*self.evaluated_settings["train"], *self.evaluated_settings["test"]]
         return self.cached_env(
             "evaluation", lambda: self._with_context(self.env_factory.evaluation_env(settings))
         )
@@ -272,7 +316,7 @@ class PPOTrainer(Trainer):
         """Runs the remaining frames, one stretch to the next resume point at a time; returns the last
         evaluation's per-setting results."""
         self.log_pending()
-        env = self._env_built()
+        env = self.collection_env()
         bar = tqdm(
             total=self.total_frames, initial=self.counters.frames, desc="PPO", disable=not self.progress
         )
@@ -318,7 +362,7 @@ class PPOTrainer(Trainer):
             scalars = collection_scalars(batch)
             if update == updates - 1:  # the envs reset after this batch: its episodes are cut here
                 mark_last_step_truncated(batch)
-            scalars = {**self._update(batch), **scalars}
+            scalars = {**self.update(batch), **scalars}
             self.counters.frames += batch.numel()
             self.counters.updates += 1
             bar.update(batch.numel())
@@ -328,7 +372,7 @@ class PPOTrainer(Trainer):
         self.counters.next_eval_frames = self.counters.frames + self.eval_every
         self._evaluate_and_save(start, scalars)
 
-    def _update(self, batch: TensorDictBase) -> dict[str, float]:
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
         """Reward scaling and GAE, then ``epochs`` × ``minibatches`` Adam steps on the PPO loss, then the
         input normalisers' update; the mean losses, the critic's explained variance and the reward scale."""
         if self.return_scaler is not None:
@@ -365,9 +409,11 @@ class PPOTrainer(Trainer):
 
     def _evaluate_and_save(self, start: float, scalars: dict[str, float]) -> None:
         """The deterministic actor on every evaluated setting, then the checkpoint and the log."""
-        env = self._evaluation_env_built()
+        env = self.evaluation_env()
         clock = time.perf_counter()
-        results = self.evaluate_policy(env, self.actor, self._train_settings, self._test_settings)
+        results = self.evaluate_policy(
+            env, self.actor, self.evaluated_settings["train"], self.evaluated_settings["test"]
+        )
         self.counters.add_time("evaluate", time.perf_counter() - clock)
         phases = {f"time/{phase}": seconds for phase, seconds in self.counters.phase_seconds.items()}
         self.record_evaluation(results, start, {**scalars, **phases})

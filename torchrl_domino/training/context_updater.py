@@ -13,7 +13,7 @@ from torch import Tensor
 
 from torchrl_domino.objectives import ContextModel
 from torchrl_domino.training.weight_decay import check_weight_decays, layer_decay_groups
-from torchrl_domino.utils.checks import check_positive_floats
+from torchrl_domino.utils.checks import check_non_negative
 from torchrl_domino.utils.compute_dtype import ComputeDtype, module_device, resolve_compute_dtype
 
 
@@ -64,7 +64,7 @@ class ContextModelUpdater:
         dynamics_weight_decays: Sequence[float] = (),
         encoder_weight_decays: Sequence[float] = (),
     ) -> None:
-        check_positive_floats(lr=lr)
+        check_non_negative(lr=lr)  # as Adam: 0 freezes the weights (a test holds them fixed)
         check_weight_decays("dynamics_weight_decays", dynamics_weight_decays)
         check_weight_decays("encoder_weight_decays", encoder_weight_decays)
         self.model = model

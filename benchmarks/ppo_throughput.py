@@ -17,8 +17,13 @@ that writes its context) on the same env:
   tensors (one call per step for all copies), the TanhNormal sample and its log-probability written
   out. No TorchRL, no tensordict.
 
-Each round also times one PPO update (GAE, 8 epochs × 4 minibatches) on a collected batch, per frame:
-the same code in both pipelines, shown so that ``--num-envs`` (frames per update) can be weighed.
+Each round also times one PPO update (GAE, 8 epochs × 4 minibatches) on one collected batch, per frame:
+the same code in both pipelines, shown so that ``--num-envs`` (frames per update) can be weighed. Beside
+it, on the same batch, **plain**: the same update hand-written in PyTorch on tensors from a copy of the
+weights (``PlainPPOUpdate``: the same KL-penalty objective as TorchRL computes it, minibatch order, Adam
+and clipping), first checked equal to ours on that batch (the largest differences are printed). The
+last line, ``update_ratio_vs_plain=``, is plain's seconds for an update / ours (1.0: TorchRL's loss and
+tensordicts cost nothing). ``--update-only`` times the updates alone.
 
 Rounds interleave the contenders (one rollout of ``rollout_len`` steps per copy, then one evaluation,
 each), so machine noise hits them alike; each reports its median. A run's mix is the paper's: every
@@ -31,6 +36,7 @@ transforms cost nothing).
     python benchmarks/ppo_throughput.py --env halfcheetah_m_d    # 1000-step episodes, ~6 min
     python benchmarks/ppo_throughput.py --quick
     python benchmarks/ppo_throughput.py --quick --num-envs 16     # more copies: fewer updates per frame
+    python benchmarks/ppo_throughput.py --update-only             # ours against plain PyTorch, ~1 min
 """
 
 from __future__ import annotations
@@ -50,8 +56,11 @@ from torchrl_domino.benchmarking.ppo_throughput import (
     before_collection_env,
     before_evaluation_env,
     build_ppo_trainer,
+    collect_batch,
     collector_round,
+    compare_with_plain,
     evaluation_round,
+    plain_update_round,
     update_round,
 )
 from torchrl_domino.utils.machine import machine_header
@@ -66,9 +75,12 @@ def main() -> None:
         "--num-envs", type=int, default=2, help="copies collecting at once (env.num_envs; the recipes' 2)"
     )
     parser.add_argument("--quick", action="store_true", help="2 rounds")
+    parser.add_argument("--update-only", action="store_true", help="only ours against plain (9 rounds)")
     args = parser.parse_args()
     if args.quick:
         args.rounds = 2
+    elif args.update_only and args.rounds == parser.get_default("rounds"):
+        args.rounds = 9
     torch.set_num_threads(args.threads)
     print(machine_header())
     with tempfile.TemporaryDirectory() as run_dir:
@@ -81,30 +93,42 @@ def main() -> None:
             f"{factory.env_id}: {factory.num_envs} envs x {rollout_len} steps a rollout; evaluation "
             f"{len(settings)} settings x {factory.episode_len} steps; torch threads {torch.get_num_threads()}"
         )
-        vector_eval = trainer.evaluation_env()
-        serial_eval = before_evaluation_env(trainer)
-        parallel = before_collection_env(trainer)
-        floor_collect = GymnasiumLoop(trainer, None, seed=0)
-        floor_eval = GymnasiumLoop(trainer, settings, seed=1)
+        batch = collect_batch(trainer)
+        differences = compare_with_plain(trainer, batch)
+        print("plain against ours on one batch, largest |difference|: " + ", ".join(
+            f"{key} {value:.1e}" for key, value in differences.items()))  # fmt: skip
         contenders = {
-            ("collection", "vector (ours)"): collector_round(
-                trainer.collection_env(), trainer.actor, trainer.frames_per_batch
-            ),
-            ("collection", "batched envs (before)"): collector_round(
-                parallel, trainer.actor, trainer.frames_per_batch
-            ),
-            ("collection", "gymnasium (floor)"): partial(floor_collect.run, rollout_len),
-            ("evaluation", "vector (ours)"): evaluation_round(trainer, vector_eval),
-            ("evaluation", "batched envs (before)"): evaluation_round(trainer, serial_eval),
-            ("evaluation", "gymnasium (floor)"): partial(floor_eval.run, factory.episode_len, True),
-            ("update", "vector (ours)"): update_round(trainer),  # the same code before and after
+            ("update", "ours"): update_round(trainer, batch),
+            ("update", "plain"): plain_update_round(trainer, batch),
         }
+        if not args.update_only:
+            vector_eval = trainer.evaluation_env()
+            serial_eval = before_evaluation_env(trainer)
+            parallel = before_collection_env(trainer)
+            floor_collect = GymnasiumLoop(trainer, None, seed=0)
+            floor_eval = GymnasiumLoop(trainer, settings, seed=1)
+            contenders |= {
+                ("collection", "vector (ours)"): collector_round(
+                    trainer.collection_env(), trainer.actor, trainer.frames_per_batch
+                ),
+                ("collection", "batched envs (before)"): collector_round(
+                    parallel, trainer.actor, trainer.frames_per_batch
+                ),
+                ("collection", "gymnasium (floor)"): partial(floor_collect.run, rollout_len),
+                ("evaluation", "vector (ours)"): evaluation_round(trainer, vector_eval),
+                ("evaluation", "batched envs (before)"): evaluation_round(trainer, serial_eval),
+                ("evaluation", "gymnasium (floor)"): partial(floor_eval.run, factory.episode_len, True),
+            }
+        for key, run in contenders.items():
+            if key[0] == "update":
+                run()  # warm-up
         times: dict[tuple[str, str], list[float]] = {key: [] for key in contenders}
         for _ in range(args.rounds):
             for key, run in contenders.items():
                 times[key].append(run())
-        parallel.close()
-        serial_eval.close()
+        if not args.update_only:
+            parallel.close()
+            serial_eval.close()
         trainer.close()
 
     frames = trainer.frames_per_batch
@@ -113,6 +137,13 @@ def main() -> None:
     print("\n| part | contender | env steps/s | µs/step |\n|---|---|---|---|")  # update: per frame
     for (part, name), seconds in per_step.items():
         print(f"| {part} | {name} | {1 / seconds:.0f} | {seconds * 1e6:.0f} |")
+    for name, seconds in times.items():
+        if name[0] == "update":
+            print(f"update {name[1]}: median {statistics.median(seconds) * 1e3:.1f} ms an update")
+    update_ratio = statistics.median(times["update", "plain"]) / statistics.median(times["update", "ours"])
+    if args.update_only:
+        print(f"update_ratio_vs_plain={update_ratio:.3f}")
+        return
 
     def mix_seconds(name: str) -> float:
         """Seconds per EVAL_EVERY collected frames and one evaluation."""
@@ -125,6 +156,7 @@ def main() -> None:
     )
     print(f"ratio_vs_before={mix_seconds('batched envs (before)') / ours:.2f}")
     print(f"ratio_vs_gymnasium={mix_seconds('gymnasium (floor)') / ours:.2f}")
+    print(f"update_ratio_vs_plain={update_ratio:.3f}")
 
 
 if __name__ == "__main__":

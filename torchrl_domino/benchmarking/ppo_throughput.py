@@ -31,12 +31,15 @@ from torchrl_domino.transitions import transitions_into
 EVAL_EVERY = 10_000  # App. D.2: an evaluation every 10,000 collected frames
 
 
-def build_ppo_trainer(env: str, run_dir: Path, num_envs: int = 2) -> PPOTrainer:
-    """A PPO+DOMINO trainer with the paper's PPO settings and ``num_envs`` copies collecting; a short
-    encoder pre-training (its weights do not change what a step costs)."""
+def build_ppo_trainer(
+    env: str, run_dir: Path, num_envs: int = 2, recipe: str = "ppo_domino", overrides: tuple[str, ...] = ()
+) -> PPOTrainer:
+    """A PPO+DOMINO trainer (``recipe``) with the paper's PPO settings and ``num_envs`` copies collecting;
+    a short encoder pre-training (its weights do not change what a step costs); ``overrides``: more
+    config overrides."""
     cfg = compose_config(
         [
-            "recipe=ppo_domino",
+            f"recipe={recipe}",
             f"env={env}",
             f"env.num_envs={num_envs}",
             "logger=none",
@@ -44,6 +47,7 @@ def build_ppo_trainer(env: str, run_dir: Path, num_envs: int = 2) -> PPOTrainer:
             "pretrain.episodes=4",
             "pretrain.epochs=1",
             "pretrain.episodes_per_setting=1",
+            *overrides,
         ]
     )
     return build_trainer(cfg, run_dir)

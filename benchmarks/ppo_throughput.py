@@ -63,6 +63,7 @@ from torchrl_domino.benchmarking.ppo_throughput import (
     plain_update_round,
     update_round,
 )
+from torchrl_domino.objectives.kl_penalty_ppo import FORWARD_PATHS
 from torchrl_domino.utils.machine import machine_header
 
 
@@ -101,6 +102,9 @@ def main() -> None:
             ("update", "ours"): update_round(trainer, batch),
             ("update", "plain"): plain_update_round(trainer, batch),
         }
+        if args.update_only:  # the loss's forward paths (IterationKLPENPPOLoss), each on the same batch
+            for path in FORWARD_PATHS:
+                contenders["update", f"ours, forward_path={path}"] = update_round(trainer, batch, path)
         if not args.update_only:
             vector_eval = trainer.evaluation_env()
             serial_eval = before_evaluation_env(trainer)

@@ -171,14 +171,23 @@ def collect_batch(trainer: PPOTrainer) -> TensorDictBase:
     return batch
 
 
-def update_round(trainer: PPOTrainer, batch: TensorDictBase | None = None) -> Callable[[], float]:
-    """Seconds for one PPO update (GAE, epochs × minibatches of Adam) on one collected batch."""
+def update_round(
+    trainer: PPOTrainer, batch: TensorDictBase | None = None, forward_path: str | None = None
+) -> Callable[[], float]:
+    """Seconds for one PPO update (GAE, epochs × minibatches of Adam) on one collected batch, with the
+    loss's ``forward_path`` (``IterationKLPENPPOLoss``; ``None``: the trainer's)."""
     batch = collect_batch(trainer) if batch is None else batch
+    default = getattr(trainer.loss_module, "forward_path", None)
 
     def run() -> float:
+        if forward_path is not None:
+            trainer.loss_module.forward_path = forward_path
         start = time.perf_counter()
         trainer.update(batch.clone())
-        return time.perf_counter() - start
+        seconds = time.perf_counter() - start
+        if forward_path is not None:
+            trainer.loss_module.forward_path = default
+        return seconds
 
     return run
 

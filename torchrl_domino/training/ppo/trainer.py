@@ -47,6 +47,7 @@ from torchrl_domino.training.ppo.update import (
     checked_step,
     collection_scalars,
     explained_variance,
+    loss_inputs,
     mark_last_step_truncated,
     minibatch_buffer,
     minibatch_passes,
@@ -387,7 +388,8 @@ class PPOTrainer(Trainer):
         sums: dict[str, float] = {}
         steps = 0
         where = f"after {self.counters.frames} frames; the run stopped and kept its last good checkpoint"
-        for minibatch in minibatch_passes(self.minibatch_buffer, flat, self.epochs):
+        inputs = loss_inputs(self.loss_module, flat)
+        for minibatch in minibatch_passes(self.minibatch_buffer, inputs, self.epochs):
             out = self.loss_module(minibatch)
             loss = sum(value for key, value in out.items() if key.startswith("loss_"))
             checked_step(self.optimizer, loss, self.max_grad_norm, f"{where} in {self.run_dir}")

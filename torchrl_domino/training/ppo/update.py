@@ -10,6 +10,7 @@ from collections.abc import Iterator
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.objectives.common import AUTO_LOSS_MASK_KEYS
 
 from torchrl_domino.training.context_updater import NonFiniteLossError
 
@@ -36,6 +37,19 @@ def minibatch_passes(
     buffer.extend(data)
     for _ in range(epochs):
         yield from buffer
+
+
+def loss_inputs(loss_module: torch.nn.Module, data: TensorDictBase) -> TensorDictBase:
+    """The entries of ``data`` a PPO loss reads once the advantage is in: its actor's, critic's and
+    distribution's inputs, the action and its log-probability, the advantage, the value target and
+    value, and any validity mask TorchRL's reduction reads. The minibatches index every entry they
+    hold, and a collected batch holds three times these (the history, the ``next`` step...): the
+    update's replay buffer holds these only."""
+    keys = loss_module.tensor_keys
+    wanted = {key for key in loss_module.in_keys if not (isinstance(key, tuple) and key[0] == "next")}
+    wanted |= {keys.action, keys.sample_log_prob, keys.advantage, keys.value_target, keys.value}
+    wanted |= set(AUTO_LOSS_MASK_KEYS)
+    return data.select(*(key for key in wanted if data.get(key, None) is not None))
 
 
 def collection_scalars(batch: TensorDictBase) -> dict[str, float]:

@@ -1,4 +1,4 @@
-"""Env steps per second of a PPO run's collection and evaluation: ours, the pipeline before it, and the
+r"""Env steps per second of a PPO run's collection and evaluation: ours, the pipeline before it, and the
 physics floor, side by side in one run.
 
 The three contenders run the same policy network (the PPO+DOMINO actor, and the frozen set encoder
@@ -23,7 +23,11 @@ it, on the same batch, **plain**: the same update hand-written in PyTorch on ten
 weights (``PlainPPOUpdate``: the same KL-penalty objective as TorchRL computes it, minibatch order, Adam
 and clipping), first checked equal to ours on that batch (the largest differences are printed). The
 last line, ``update_ratio_vs_plain=``, is plain's seconds for an update / ours (1.0: TorchRL's loss and
-tensordicts cost nothing). ``--update-only`` times the updates alone.
+tensordicts cost nothing), in CPU seconds of this process: the wall clock of a one-thread update on a
+machine shared with other runs measures the scheduler too (both are printed; the table's update rows
+are CPU time). ``--update-only`` times the updates alone, and beside them the loss's
+``forward_path``\ s (``IterationKLPENPPOLoss``), with ``--compile`` also its written forward through
+``torch.compile``.
 
 Rounds interleave the contenders (one rollout of ``rollout_len`` steps per copy, then one evaluation,
 each), so machine noise hits them alike; each reports its median. A run's mix is the paper's: every
@@ -36,7 +40,8 @@ transforms cost nothing).
     python benchmarks/ppo_throughput.py --env halfcheetah_m_d    # 1000-step episodes, ~6 min
     python benchmarks/ppo_throughput.py --quick
     python benchmarks/ppo_throughput.py --quick --num-envs 16     # more copies: fewer updates per frame
-    python benchmarks/ppo_throughput.py --update-only             # ours against plain PyTorch, ~1 min
+    python benchmarks/ppo_throughput.py --update-only             # ours against plain PyTorch, ~2 min
+    python benchmarks/ppo_throughput.py --update-only --compile   # and torch.compile, ~6 min
 """
 
 from __future__ import annotations
@@ -77,6 +82,11 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="2 rounds")
     parser.add_argument("--update-only", action="store_true", help="only ours against plain (9 rounds)")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="with --update-only: also torch.compile's loss (minutes to warm up)",
+    )
     args = parser.parse_args()
     if args.quick:
         args.rounds = 2
@@ -105,6 +115,10 @@ def main() -> None:
         if args.update_only:  # the loss's forward paths (IterationKLPENPPOLoss), each on the same batch
             for path in FORWARD_PATHS:
                 contenders["update", f"ours, forward_path={path}"] = update_round(trainer, batch, path)
+            if args.compile:
+                contenders["update", "ours, written forward compiled"] = update_round(
+                    trainer, batch, "written", compiled=True
+                )
         if not args.update_only:
             vector_eval = trainer.evaluation_env()
             serial_eval = before_evaluation_env(trainer)
@@ -125,7 +139,9 @@ def main() -> None:
             }
         for key, run in contenders.items():
             if key[0] == "update":
-                run()  # warm-up
+                seconds = run()  # warm-up
+                if "compiled" in key[1]:
+                    print(f"update {key[1]}: its first update (compiling) took {seconds:.1f} s")
         times: dict[tuple[str, str], list[float]] = {key: [] for key in contenders}
         for _ in range(args.rounds):
             for key, run in contenders.items():
@@ -141,9 +157,13 @@ def main() -> None:
     print("\n| part | contender | env steps/s | µs/step |\n|---|---|---|---|")  # update: per frame
     for (part, name), seconds in per_step.items():
         print(f"| {part} | {name} | {1 / seconds:.0f} | {seconds * 1e6:.0f} |")
-    for name, seconds in times.items():
-        if name[0] == "update":
-            print(f"update {name[1]}: median {statistics.median(seconds) * 1e3:.1f} ms an update")
+    for key, seconds in times.items():
+        if key[0] == "update":
+            wall = statistics.median(contenders[key].wall[-args.rounds :])
+            print(
+                f"update {key[1]}: median {statistics.median(seconds) * 1e3:.1f} ms CPU an update "
+                f"({wall * 1e3:.1f} ms wall)"
+            )
     update_ratio = statistics.median(times["update", "plain"]) / statistics.median(times["update", "ours"])
     if args.update_only:
         print(f"update_ratio_vs_plain={update_ratio:.3f}")

@@ -172,35 +172,55 @@ def collect_batch(trainer: PPOTrainer) -> TensorDictBase:
 
 
 def update_round(
-    trainer: PPOTrainer, batch: TensorDictBase | None = None, forward_path: str | None = None
+    trainer: PPOTrainer,
+    batch: TensorDictBase | None = None,
+    forward_path: str | None = None,
+    compiled: bool = False,
 ) -> Callable[[], float]:
-    """Seconds for one PPO update (GAE, epochs × minibatches of Adam) on one collected batch, with the
-    loss's ``forward_path`` (``IterationKLPENPPOLoss``; ``None``: the trainer's)."""
+    """CPU seconds of this process for one PPO update (GAE, epochs × minibatches of Adam) on one collected
+    batch, with the loss's ``forward_path`` (``IterationKLPENPPOLoss``; ``None``: the trainer's);
+    ``compiled``: its faster forward through ``torch.compile`` (the first call pays the compilation).
+    ``run.wall`` collects the wall-clock seconds of each call. CPU time, because on a machine shared with
+    other runs the wall clock of a one-thread update measures the scheduler as much as the update."""
     batch = collect_batch(trainer) if batch is None else batch
-    default = getattr(trainer.loss_module, "forward_path", None)
+    loss = trainer.loss_module
+    default = getattr(loss, "forward_path", None)
+    fast_forward = torch.compile(loss._fast_forward) if compiled else None
 
     def run() -> float:
         if forward_path is not None:
-            trainer.loss_module.forward_path = forward_path
-        start = time.perf_counter()
-        trainer.update(batch.clone())
-        seconds = time.perf_counter() - start
+            loss.forward_path = forward_path
+        if compiled:
+            loss._fast_forward = fast_forward  # an instance attribute over the method
+        data = batch.clone()  # the update writes into its batch
+        start, cpu = time.perf_counter(), time.process_time()
+        trainer.update(data)
+        run.wall.append(time.perf_counter() - start)
+        seconds = time.process_time() - cpu
         if forward_path is not None:
-            trainer.loss_module.forward_path = default
+            loss.forward_path = default
+        if compiled:
+            del loss._fast_forward
         return seconds
+
+    run.wall = []
 
     return run
 
 
 def plain_update_round(trainer: PPOTrainer, batch: TensorDictBase) -> Callable[[], float]:
-    """Seconds for :class:`PlainPPOUpdate`'s update of a copy of ``trainer``'s networks on ``batch``."""
+    """CPU seconds for :class:`PlainPPOUpdate`'s update of a copy of ``trainer``'s networks on ``batch``
+    (``run.wall``: wall-clock, as :func:`update_round`)."""
     plain = PlainPPOUpdate(trainer)
     data = plain_batch(batch)
 
     def run() -> float:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         plain.update(data)
-        return time.perf_counter() - start
+        run.wall.append(time.perf_counter() - start)
+        return time.process_time() - cpu
+
+    run.wall = []
 
     return run
 

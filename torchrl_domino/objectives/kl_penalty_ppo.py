@@ -18,6 +18,7 @@ tensordict in, the same ``TensorDict`` of losses out): see :class:`IterationKLPE
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -47,14 +48,34 @@ def tanh_normal_log_prob_pre_tanh(
     return -(log_det + log_half_range).sum(-1) + normal.sum(-1)
 
 
+class _Bounds:
+    """An action box's centre, half-width and log half-width, as ``TanhNormal``'s affine map has them."""
+
+    def __init__(self, low: Tensor, high: Tensor) -> None:
+        self.middle, self.half_range = (high + low) / 2, (high - low) / 2
+        self.log_half_range = self.half_range.abs().log()
+
+    def to(self, like: Tensor) -> _Bounds:
+        if self.middle.device == like.device and self.middle.dtype == like.dtype:
+            return self
+        moved = copy.copy(self)
+        moved.middle, moved.half_range, moved.log_half_range = (
+            t.to(like) for t in (self.middle, self.half_range, self.log_half_range)
+        )
+        return moved
+
+
+def _tanh_normal_log_prob(action: Tensor, loc: Tensor, scale: Tensor, bounds: _Bounds) -> Tensor:
+    lim = 1.0 - torch.finfo(action.dtype).resolution
+    pre_tanh = ((action - bounds.middle) / bounds.half_range).clamp(-lim, lim).atanh()
+    return tanh_normal_log_prob_pre_tanh(pre_tanh, loc, scale, bounds.log_half_range)
+
+
 def tanh_normal_log_prob(action: Tensor, loc: Tensor, scale: Tensor, low: Tensor, high: Tensor) -> Tensor:
     """``TanhNormal(loc, scale, low=low, high=high).log_prob(action)``, written out: the action mapped back
     through the bounds and TorchRL's safe atanh (clamped to ±(1 − the dtype's resolution)), then
     :func:`tanh_normal_log_prob_pre_tanh`."""
-    half_range = (high - low) / 2
-    lim = 1.0 - torch.finfo(action.dtype).resolution
-    pre_tanh = ((action - (high + low) / 2) / half_range).clamp(-lim, lim).atanh()
-    return tanh_normal_log_prob_pre_tanh(pre_tanh, loc, scale, half_range.abs().log())
+    return _tanh_normal_log_prob(action, loc, scale, _Bounds(low, high))
 
 
 def normal_kl(loc_p: Tensor, scale_p: Tensor, loc_q: Tensor, scale_q: Tensor) -> Tensor:
@@ -156,7 +177,13 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
                         return None
         low = torch.as_tensor(kwargs.get("low", -1.0))
         high = torch.as_tensor(kwargs.get("high", 1.0))
-        return {"actor": params_module, "critic": critic, "low": low, "high": high}
+        return {
+            "actor": params_module,
+            "critic": critic,
+            "low": low,
+            "high": high,
+            "bounds": _Bounds(low, high),
+        }
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         fast = self._fast
@@ -179,12 +206,12 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
         if action.requires_grad:
             raise RuntimeError(f"tensordict stored {keys.action} requires grad.")
         prev_log_prob = tensordict.get(keys.sample_log_prob)
-        low, high = fast["low"].to(loc), fast["high"].to(loc)
         if self._forward_path == "modules":
-            dist = TanhNormal(loc, scale, low=low, high=high)
+            dist = TanhNormal(loc, scale, low=fast["low"].to(loc), high=fast["high"].to(loc))
             log_prob = dist.log_prob(action)
         else:
-            log_prob = tanh_normal_log_prob(action, loc, scale, low, high)
+            bounds = fast["bounds"].to(loc)
+            log_prob = _tanh_normal_log_prob(action, loc, scale, bounds)
         log_weight = (log_prob - prev_log_prob).unsqueeze(-1)
         kl_approx = (prev_log_prob - log_prob).unsqueeze(-1)
         advantage = tensordict.get(keys.advantage)
@@ -196,8 +223,9 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
             entropy = -draw_log_prob.mean(0).unsqueeze(-1)
         else:
             pre_tanh = loc + torch.empty_like(loc).normal_() * scale
-            log_half_range = ((high - low) / 2).abs().log()
-            entropy = -tanh_normal_log_prob_pre_tanh(pre_tanh, loc, scale, log_half_range).unsqueeze(-1)
+            entropy = -tanh_normal_log_prob_pre_tanh(pre_tanh, loc, scale, bounds.log_half_range).unsqueeze(
+                -1
+            )
         state_value = critic.module(*(tensordict.get(key) for key in critic.in_keys))
         target_return = tensordict.get(keys.value_target)
         loss_critic = self.critic_coeff * distance_loss(

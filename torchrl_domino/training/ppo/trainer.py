@@ -221,7 +221,10 @@ class PPOTrainer(Trainer):
         self.critic = make_critic(obs_dim, context_size, hidden_sizes, normalize_inputs=normalize_inputs)
         self.return_scaler = ReturnScaler(gamma) if scale_rewards else None
         loss_class = IterationKLPENPPOLoss if loss == "klpen" else ClipPPOLoss
-        self.loss_module = loss_class(self.actor, self.critic, entropy_coeff=entropy_coeff)
+        # the explained variance is logged once an update from GAE's targets (update), not per minibatch
+        self.loss_module = loss_class(
+            self.actor, self.critic, entropy_coeff=entropy_coeff, log_explained_variance=False
+        )
         self.advantage = GAE(gamma=gamma, lmbda=lmbda, value_network=self.critic, average_gae=True)
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr)
         self.minibatch_generator = torch.Generator().manual_seed(seed + 3)
@@ -391,12 +394,14 @@ class PPOTrainer(Trainer):
         inputs = loss_inputs(self.loss_module, flat)
         for minibatch in minibatch_passes(self.minibatch_buffer, inputs, self.epochs):
             out = self.loss_module(minibatch)
-            loss = sum(value for key, value in out.items() if key.startswith("loss_"))
+            terms = [value for key, value in out.items() if key.startswith("loss_")]
+            loss = terms[0] if len(terms) == 1 else sum(terms[1:], terms[0])
             checked_step(self.optimizer, loss, self.max_grad_norm, f"{where} in {self.run_dir}")
             steps += 1
             for key, value in out.items():
                 if key.startswith("loss_") or key in ("kl", "entropy"):
-                    sums[key] = sums.get(key, 0.0) + float(value.detach().mean())
+                    value = value.detach()
+                    sums[key] = sums.get(key, 0.0) + float(value if value.ndim == 0 else value.mean())
         scalars = {f"train/{key}": total / steps for key, total in sums.items()} | diagnostics
         if isinstance(self.loss_module, IterationKLPENPPOLoss):
             # Algorithm 2: λ follows KL[π_old | π_θ] of the whole iteration, measured after its updates

@@ -114,3 +114,12 @@ def test_the_faster_forward_falls_back_to_torchrls_where_it_would_differ():
     assert not calls
     with pytest.raises(ValueError, match="forward_path"):
         loss.forward_path = "fast"
+    loss = make_loss()
+    loss.load_state_dict(loss.state_dict())  # in place: the modules' tensors stay the loss's own
+    assert loss._fast is not None
+    spec = Bounded(-torch.ones(1), torch.ones(1), shape=(1,))
+    actor, critic = make_actor(3, 0, spec, normalize_inputs=True), make_critic(3, 0, normalize_inputs=True)
+    loss = IterationKLPENPPOLoss(actor, critic)
+    assert loss._fast is not None
+    loss.double()  # the normalisers' float32 buffers: the loss's copies and the modules' part ways
+    assert loss._fast is None

@@ -185,6 +185,17 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
             "bounds": _Bounds(low, high),
         }
 
+    # the faster path's check of the tensors shared with the modules is redone wherever they may change
+    def _apply(self, *args: Any, **kwargs: Any) -> IterationKLPENPPOLoss:
+        out = super()._apply(*args, **kwargs)
+        self.forward_path = self._forward_path
+        return out
+
+    def load_state_dict(self, *args: Any, **kwargs: Any) -> Any:
+        out = super().load_state_dict(*args, **kwargs)
+        self.forward_path = self._forward_path
+        return out
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         fast = self._fast
         if (

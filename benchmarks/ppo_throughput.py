@@ -1,4 +1,4 @@
-"""Env steps per second of a PPO run's collection and evaluation: ours, the pipeline before it, and the
+r"""Env steps per second of a PPO run's collection and evaluation: ours, the pipeline before it, and the
 physics floor, side by side in one run.
 
 The three contenders run the same policy network (the PPO+DOMINO actor, and the frozen set encoder
@@ -17,8 +17,17 @@ that writes its context) on the same env:
   tensors (one call per step for all copies), the TanhNormal sample and its log-probability written
   out. No TorchRL, no tensordict.
 
-Each round also times one PPO update (GAE, 8 epochs × 4 minibatches) on a collected batch, per frame:
-the same code in both pipelines, shown so that ``--num-envs`` (frames per update) can be weighed.
+Each round also times one PPO update (GAE, 8 epochs × 4 minibatches) on one collected batch, per frame:
+the same code in both pipelines, shown so that ``--num-envs`` (frames per update) can be weighed. Beside
+it, on the same batch, **plain**: the same update hand-written in PyTorch on tensors from a copy of the
+weights (``PlainPPOUpdate``: the same KL-penalty objective as TorchRL computes it, minibatch order, Adam
+and clipping), first checked equal to ours on that batch (the largest differences are printed). The
+last line, ``update_ratio_vs_plain=``, is plain's seconds for an update / ours (1.0: TorchRL's loss and
+tensordicts cost nothing), in CPU seconds of this process: the wall clock of a one-thread update on a
+machine shared with other runs measures the scheduler too (both are printed; the table's update rows
+are CPU time). ``--update-only`` times the updates alone, and beside them the loss's
+``forward_path``\ s (``IterationKLPENPPOLoss``), with ``--compile`` also its written forward through
+``torch.compile``.
 
 Rounds interleave the contenders (one rollout of ``rollout_len`` steps per copy, then one evaluation,
 each), so machine noise hits them alike; each reports its median. A run's mix is the paper's: every
@@ -31,6 +40,8 @@ transforms cost nothing).
     python benchmarks/ppo_throughput.py --env halfcheetah_m_d    # 1000-step episodes, ~6 min
     python benchmarks/ppo_throughput.py --quick
     python benchmarks/ppo_throughput.py --quick --num-envs 16     # more copies: fewer updates per frame
+    python benchmarks/ppo_throughput.py --update-only             # ours against plain PyTorch, ~2 min
+    python benchmarks/ppo_throughput.py --update-only --compile   # and torch.compile, ~6 min
 """
 
 from __future__ import annotations
@@ -50,10 +61,14 @@ from torchrl_domino.benchmarking.ppo_throughput import (
     before_collection_env,
     before_evaluation_env,
     build_ppo_trainer,
+    collect_batch,
     collector_round,
+    compare_with_plain,
     evaluation_round,
+    plain_update_round,
     update_round,
 )
+from torchrl_domino.objectives.kl_penalty_ppo import FORWARD_PATHS
 from torchrl_domino.utils.machine import machine_header
 
 
@@ -66,9 +81,17 @@ def main() -> None:
         "--num-envs", type=int, default=2, help="copies collecting at once (env.num_envs; the recipes' 2)"
     )
     parser.add_argument("--quick", action="store_true", help="2 rounds")
+    parser.add_argument("--update-only", action="store_true", help="only ours against plain (9 rounds)")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="with --update-only: also torch.compile's loss (minutes to warm up)",
+    )
     args = parser.parse_args()
     if args.quick:
         args.rounds = 2
+    elif args.update_only and args.rounds == parser.get_default("rounds"):
+        args.rounds = 9
     torch.set_num_threads(args.threads)
     print(machine_header())
     with tempfile.TemporaryDirectory() as run_dir:
@@ -81,30 +104,51 @@ def main() -> None:
             f"{factory.env_id}: {factory.num_envs} envs x {rollout_len} steps a rollout; evaluation "
             f"{len(settings)} settings x {factory.episode_len} steps; torch threads {torch.get_num_threads()}"
         )
-        vector_eval = trainer.evaluation_env()
-        serial_eval = before_evaluation_env(trainer)
-        parallel = before_collection_env(trainer)
-        floor_collect = GymnasiumLoop(trainer, None, seed=0)
-        floor_eval = GymnasiumLoop(trainer, settings, seed=1)
+        batch = collect_batch(trainer)
+        differences = compare_with_plain(trainer, batch)
+        print("plain against ours on one batch, largest |difference|: " + ", ".join(
+            f"{key} {value:.1e}" for key, value in differences.items()))  # fmt: skip
         contenders = {
-            ("collection", "vector (ours)"): collector_round(
-                trainer.collection_env(), trainer.actor, trainer.frames_per_batch
-            ),
-            ("collection", "batched envs (before)"): collector_round(
-                parallel, trainer.actor, trainer.frames_per_batch
-            ),
-            ("collection", "gymnasium (floor)"): partial(floor_collect.run, rollout_len),
-            ("evaluation", "vector (ours)"): evaluation_round(trainer, vector_eval),
-            ("evaluation", "batched envs (before)"): evaluation_round(trainer, serial_eval),
-            ("evaluation", "gymnasium (floor)"): partial(floor_eval.run, factory.episode_len, True),
-            ("update", "vector (ours)"): update_round(trainer),  # the same code before and after
+            ("update", "ours"): update_round(trainer, batch),
+            ("update", "plain"): plain_update_round(trainer, batch),
         }
+        if args.update_only:  # the loss's forward paths (IterationKLPENPPOLoss), each on the same batch
+            for path in FORWARD_PATHS:
+                contenders["update", f"ours, forward_path={path}"] = update_round(trainer, batch, path)
+            if args.compile:
+                contenders["update", "ours, written forward compiled"] = update_round(
+                    trainer, batch, "written", compiled=True
+                )
+        if not args.update_only:
+            vector_eval = trainer.evaluation_env()
+            serial_eval = before_evaluation_env(trainer)
+            parallel = before_collection_env(trainer)
+            floor_collect = GymnasiumLoop(trainer, None, seed=0)
+            floor_eval = GymnasiumLoop(trainer, settings, seed=1)
+            contenders |= {
+                ("collection", "vector (ours)"): collector_round(
+                    trainer.collection_env(), trainer.actor, trainer.frames_per_batch
+                ),
+                ("collection", "batched envs (before)"): collector_round(
+                    parallel, trainer.actor, trainer.frames_per_batch
+                ),
+                ("collection", "gymnasium (floor)"): partial(floor_collect.run, rollout_len),
+                ("evaluation", "vector (ours)"): evaluation_round(trainer, vector_eval),
+                ("evaluation", "batched envs (before)"): evaluation_round(trainer, serial_eval),
+                ("evaluation", "gymnasium (floor)"): partial(floor_eval.run, factory.episode_len, True),
+            }
+        for key, run in contenders.items():
+            if key[0] == "update":
+                seconds = run()  # warm-up
+                if "compiled" in key[1]:
+                    print(f"update {key[1]}: its first update (compiling) took {seconds:.1f} s")
         times: dict[tuple[str, str], list[float]] = {key: [] for key in contenders}
         for _ in range(args.rounds):
             for key, run in contenders.items():
                 times[key].append(run())
-        parallel.close()
-        serial_eval.close()
+        if not args.update_only:
+            parallel.close()
+            serial_eval.close()
         trainer.close()
 
     frames = trainer.frames_per_batch
@@ -113,6 +157,17 @@ def main() -> None:
     print("\n| part | contender | env steps/s | µs/step |\n|---|---|---|---|")  # update: per frame
     for (part, name), seconds in per_step.items():
         print(f"| {part} | {name} | {1 / seconds:.0f} | {seconds * 1e6:.0f} |")
+    for key, seconds in times.items():
+        if key[0] == "update":
+            wall = statistics.median(contenders[key].wall[-args.rounds :])
+            print(
+                f"update {key[1]}: median {statistics.median(seconds) * 1e3:.1f} ms CPU an update "
+                f"({wall * 1e3:.1f} ms wall)"
+            )
+    update_ratio = statistics.median(times["update", "plain"]) / statistics.median(times["update", "ours"])
+    if args.update_only:
+        print(f"update_ratio_vs_plain={update_ratio:.3f}")
+        return
 
     def mix_seconds(name: str) -> float:
         """Seconds per EVAL_EVERY collected frames and one evaluation."""
@@ -125,6 +180,7 @@ def main() -> None:
     )
     print(f"ratio_vs_before={mix_seconds('batched envs (before)') / ours:.2f}")
     print(f"ratio_vs_gymnasium={mix_seconds('gymnasium (floor)') / ours:.2f}")
+    print(f"update_ratio_vs_plain={update_ratio:.3f}")
 
 
 if __name__ == "__main__":

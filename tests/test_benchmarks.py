@@ -144,10 +144,10 @@ def test_the_gymnasium_floor_runs_the_trainers_own_policy(tmp_path):
         )
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             expected = trainer.actor(trainer.encoder(inputs))
-        action, _ = floor._act(deterministic=True)
+        action, _ = floor.act(deterministic=True)
         assert torch.allclose(torch.from_numpy(action), expected["action"], atol=1e-5)
         torch.manual_seed(0)
-        sampled, log_prob = floor._act(deterministic=False)
+        sampled, log_prob = floor.act(deterministic=False)
         with torch.no_grad():
             dist = trainer.actor.get_dist(expected)
             reference = dist.log_prob(torch.from_numpy(sampled))

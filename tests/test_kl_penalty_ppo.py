@@ -109,7 +109,7 @@ def test_the_faster_forward_falls_back_to_torchrls_where_it_would_differ():
     batch = rollout(loss)
     batch["shifted_valid"] = torch.ones(64, dtype=torch.bool)  # a mask TorchRL's reduction reads
     calls = []
-    loss._fast_forward = lambda *args: calls.append(args)
+    loss.fast_forward = lambda *args: calls.append(args)
     loss(batch)
     assert not calls
     with pytest.raises(ValueError, match="forward_path"):

@@ -108,7 +108,7 @@ class GymnasiumLoop:
         return env.reset(seed=seed)[0].astype(np.float32)
 
     @torch.no_grad()
-    def _act(self, deterministic: bool) -> tuple[np.ndarray, torch.Tensor]:
+    def act(self, deterministic: bool) -> tuple[np.ndarray, torch.Tensor]:
         obs = torch.from_numpy(self.obs)
         context = self.encoder(torch.from_numpy(self.history), torch.from_numpy(self.mask))
         loc, scale = self.gaussian(obs, context)
@@ -128,7 +128,7 @@ class GymnasiumLoop:
         """Seconds for ``steps`` steps of every env (each resets when its episode ends)."""
         start = time.perf_counter()
         for _ in range(steps):
-            actions, _ = self._act(deterministic)
+            actions, _ = self.act(deterministic)
             for i, env in enumerate(self.envs):
                 next_obs, _, terminated, truncated, _ = env.step(actions[i])
                 next_obs = next_obs.astype(np.float32)
@@ -185,13 +185,13 @@ def update_round(
     batch = collect_batch(trainer) if batch is None else batch
     loss = trainer.loss_module
     default = getattr(loss, "forward_path", None)
-    fast_forward = torch.compile(loss._fast_forward) if compiled else None
+    fast_forward = torch.compile(loss.fast_forward) if compiled else None
 
     def run() -> float:
         if forward_path is not None:
             loss.forward_path = forward_path
         if compiled:
-            loss._fast_forward = fast_forward  # an instance attribute over the method
+            loss.fast_forward = fast_forward  # an instance attribute over the method
         data = batch.clone()  # the update writes into its batch
         start, cpu = time.perf_counter(), time.process_time()
         trainer.update(data)
@@ -200,7 +200,7 @@ def update_round(
         if forward_path is not None:
             loss.forward_path = default
         if compiled:
-            del loss._fast_forward
+            del loss.fast_forward
         return seconds
 
     run.wall = []
@@ -331,7 +331,7 @@ class PlainPPOUpdate:
         self.gamma, self.lmbda = float(trainer.advantage.gamma), float(trainer.advantage.lmbda)
         self.return_scaler = copy.deepcopy(trainer.return_scaler)
         self.epochs = trainer.epochs
-        self.batch_size = trainer.minibatch_buffer._batch_size
+        self.batch_size = trainer.minibatch_buffer.batch_size
         self.generator = torch.Generator().manual_seed(0)
         self.generator.set_state(trainer.minibatch_generator.get_state())
         self.max_grad_norm = trainer.max_grad_norm

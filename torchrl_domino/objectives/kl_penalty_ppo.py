@@ -203,13 +203,15 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
             and tensordict.get(self.tensor_keys.advantage, None) is not None
             and not any(tensordict.get(key, None) is not None for key in AUTO_LOSS_MASK_KEYS)
         ):
-            return self._fast_forward(tensordict, fast)
+            return self.fast_forward(tensordict, fast)
         beta = self.beta.detach().clone()
         out = super().forward(tensordict)
         self.beta.data.copy_(beta)  # undo the per-minibatch adaptation of the parent
         return out
 
-    def _fast_forward(self, tensordict: TensorDictBase, fast: dict[str, Any]) -> TensorDict:
+    def fast_forward(self, tensordict: TensorDictBase, fast: dict[str, Any]) -> TensorDict:
+        """The loss through ``forward_path`` ``"modules"`` or ``"written"``, on the networks ``fast`` holds
+        (what ``forward`` resolved); public so a benchmark can time or compile it on its own."""
         keys = self.tensor_keys
         actor, critic = fast["actor"], fast["critic"]
         loc, scale = actor.module(*(tensordict.get(key) for key in actor.in_keys))

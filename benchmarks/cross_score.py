@@ -113,6 +113,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             run.close()
     print(format_table(rows))
     if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(scores_record(args, planner, machine, rows), indent=1))
         print(f"rows: {args.out}")
 

@@ -263,6 +263,28 @@ def test_multiple_choice_trains_only_the_lowest_error_head(best, make_batch):
     assert (dynamics.module.core.heads.bias.grad.view(3, 2, OBS).abs().sum((-2, -1)) > 0).all()
 
 
+def test_each_ensemble_member_trains_as_a_single_model_would(make_batch):
+    """Two members copied from one model: each gets the single model's gradient, NLL and bound
+    penalty alike (the members' losses summed, as PETS and T-MCL sum them)."""
+    torch.manual_seed(0)
+    encoder = ContextEncoder(OBS, ACT, H, num_contexts=1)
+    single = ContextualDynamics(OBS, ACT, context_size=10, num_heads=3)
+    pair = ContextualDynamics(OBS, ACT, context_size=10, num_heads=3, ensemble_size=2)
+    members = pair.module.member_parameters()  # name -> [2, ...], views of the trained tensors
+    for name, param in single.module.core.named_parameters():
+        members[name].data.copy_(param.data.expand(2, *param.shape))
+    for model in (single, pair):
+        model.module.input_normalizer.load_state_dict(single.module.input_normalizer.state_dict())
+        model.module.delta_normalizer.load_state_dict(single.module.delta_normalizer.state_dict())
+    batch = make_batch()
+    PredictionLoss(single, encoder)(batch)["loss_prediction"].backward()
+    PredictionLoss(pair, encoder)(batch)["loss_prediction"].backward()
+    members = pair.module.member_parameters()
+    for name, param in single.module.core.named_parameters():
+        for member in range(2):
+            torch.testing.assert_close(members[name].grad[member], param.grad, rtol=1e-4, atol=1e-6)
+
+
 def test_prediction_loss_uses_the_history_context(make_batch):
     model = build_context_model("cadm", OBS, ACT, num_confounders=2)
     batch = make_batch()

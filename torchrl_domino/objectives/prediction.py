@@ -113,10 +113,14 @@ class PredictionLoss(LossModule):
         per_window, mean, target = self.window_nll(tensordict)  # [B, E, K]
         num_heads = per_window.shape[-1]
         choice = per_window.detach().argmin(-1)  # [B, E]: the head with the lowest loss
+        # Summed over the E members, as PETS and T-MCL sum their members' losses: each member's NLL
+        # keeps a single model's weight against the bound penalty, which also sums over the members.
+        # (A mean over members made the penalty E times stronger per member: under Adam the bounds
+        # then crossed in ~20k steps, pinned the variance at e^10 and the members learned nothing.)
         if self.multiple_choice:
-            per_sample = per_window.gather(-1, choice.unsqueeze(-1)).squeeze(-1).mean(-1)
+            per_sample = per_window.gather(-1, choice.unsqueeze(-1)).squeeze(-1).sum(-1)
         else:
-            per_sample = per_window.mean((-2, -1))
+            per_sample = per_window.mean(-1).sum(-1)
         nll = self._reduce_loss(per_sample)
         loss = nll + self.log_var_penalty * self.dynamics.log_var_bound_penalty()
         with torch.no_grad():

@@ -21,7 +21,9 @@ class PredictionLoss(LossModule):
 
     The context ``c_t = g_φ(τ*)`` is encoded once from the history before the window and conditions
     every one of the window's ``future_len`` one-step predictions (paper: H_future = 5). The Gaussian
-    NLL is taken in normalised state-change units, averaged over state dims and window steps.
+    NLL is taken in normalised state-change units, averaged over state dims and window steps and summed
+    over ensemble members (as PETS and T-MCL sum their networks' losses; so with E members the encoder
+    gets E members' prediction gradient, and each member the bound penalty at a single model's weight).
 
     * ``multiple_choice=True`` (T-MCL): each window trains only its lowest-loss head (per ensemble
       member), so the heads specialise; ``False`` trains every head on every window (T-MCL's warm-up).

@@ -155,6 +155,8 @@ def test_a_killed_ppo_run_resumes_to_the_state_of_an_uninterrupted_one(
     tmp_path, smoke, run_train, train_command, kill_after_first_checkpoint, assert_same_state, untimed_history
 ):
     overrides = ["recipe=ppo_none", *smoke, "algo.total_frames=800", "algo.eval_every=400"]
+    # an interim evaluation first (one test setting), then full ones: the schedule resumes too
+    overrides += ["algo.interim_eval_test_settings=1", "algo.full_eval_every=2", "algo.full_eval_last=1"]
     reference_dir, run_dir = tmp_path / "uninterrupted", tmp_path / "killed"
     run_train(*overrides, f"hydra.run.dir={reference_dir}")
     command = train_command(*overrides, f"hydra.run.dir={run_dir}")
@@ -166,6 +168,7 @@ def test_a_killed_ppo_run_resumes_to_the_state_of_an_uninterrupted_one(
     reference = json.loads((reference_dir / "results.json").read_text())
     assert (resumed["frames"], resumed["updates"]) == (reference["frames"], reference["updates"]) == (800, 20)
     assert [h["frames"] for h in resumed["history"]] == [h["frames"] for h in reference["history"]]
+    assert [h["scalars"]["eval/full"] for h in resumed["history"]] == [0.0, 1.0, 1.0]
     # the evaluations the checkpoint carried over are the uninterrupted run's, to the bit
     carried = sum(h["frames"] <= killed_at for h in reference["history"])
     assert carried >= 1

@@ -57,10 +57,12 @@ VIEWS = ("tables", "per-seed", "comparisons")
 
 @dataclass(frozen=True)
 class Metric:
-    """One column: ``eval/<split>/<name>``, averaged over a run's last ``last`` evaluations.
+    """One column: ``eval/<split>/<name>``, averaged over a run's last ``last`` full evaluations.
 
     ``last > 1`` smooths a single evaluation episode per setting: PPO's returns move by ±100 between
-    evaluations 10k steps apart.
+    evaluations 10k steps apart. A PPO run's interim evaluations (``eval/full`` 0: a few settings, see
+    :mod:`~torchrl_domino.training.ppo.evaluation_schedule`) are left out; a history without the flag
+    is all full.
     """
 
     split: str
@@ -70,8 +72,9 @@ class Metric:
     lower_is_better: bool = False
 
     def value(self, history: Sequence[dict]) -> float:
+        full = [entry for entry in history if entry["scalars"].get("eval/full", 1.0)]
         return statistics.mean(
-            entry["scalars"][f"eval/{self.split}/{self.name}"] for entry in history[-self.last :]
+            entry["scalars"][f"eval/{self.split}/{self.name}"] for entry in full[-self.last :]
         )
 
 
@@ -283,6 +286,14 @@ def _render(directories: str, views: Sequence[str] = ("tables",)) -> str:
     return report(runs, views)
 
 
+def curve_key(split: str, entries: Sequence[dict]) -> str:
+    """The scalar a learning curve draws: the interim settings' mean return where every evaluation
+    recorded it (a PPO run with interim evaluations: the same settings at every point), else the
+    evaluations' mean return."""
+    tracked = f"eval/{split}/tracked_return"
+    return tracked if all(tracked in entry["scalars"] for entry in entries) else f"eval/{split}/return"
+
+
 def plot_curves(runs: Sequence[RunSummary], out: Path, dpi: int = 100) -> list[Path]:
     """One PNG per (algo, budget): train and test return against environment steps, a row per env, a
     line per method (the mean over seeds) with the range over seeds as a band. Returns the files."""
@@ -303,17 +314,15 @@ def plot_curves(runs: Sequence[RunSummary], out: Path, dpi: int = 100) -> list[P
             frames = np.array([entry["scalars"]["collect/frames"] for entry in seeds[0].history[:length]])
             for column, split in enumerate(("train", "test")):
                 axis = axes[envs.index(env)][column]
+                key = curve_key(split, [entry for run in seeds for entry in run.history[:length]])
                 values = np.array(
-                    [
-                        [entry["scalars"][f"eval/{split}/return"] for entry in run.history[:length]]
-                        for run in seeds
-                    ]
+                    [[entry["scalars"][key] for entry in run.history[:length]] for run in seeds]
                 )
                 name = f"{label} ({len(seeds)} seed{'s' * (len(seeds) > 1)})"
                 axis.plot(frames, values.mean(0), label=name, color=colours[label])
                 if len(seeds) > 1:
                     axis.fill_between(frames, values.min(0), values.max(0), color=colours[label], alpha=0.2)
-                axis.set_title(f"{env}: {split} settings")
+                axis.set_title(f"{env}: {split} settings" + (" (interim ones)" if "tracked" in key else ""))
                 axis.set_xlabel("environment steps")
                 axis.set_ylabel("return")
                 axis.grid(alpha=0.3)

@@ -263,7 +263,13 @@ def evaluation_settings(space: ConfounderSpace, split: str, max_settings: int | 
     split's Cartesian product (deterministic, so every iteration and every run sees the same ones)."""
     check_positive_ints(or_none="or null (all settings)", max_settings=max_settings)
     settings = space.settings(split)
-    if max_settings is None or max_settings >= len(settings):
-        return settings
-    step = len(settings) / max_settings
-    return [settings[int(i * step + step / 2)] for i in range(max_settings)]
+    return [settings[i] for i in spread_indices(len(settings), max_settings)]
+
+
+def spread_indices(length: int, count: int | None) -> list[int]:
+    """``count`` indices spread evenly over ``range(length)``, each in the middle of its share (all of
+    them for ``None`` or a ``count`` of ``length`` or more)."""
+    if count is None or count >= length:
+        return list(range(length))
+    step = length / count
+    return [int(i * step + step / 2) for i in range(count)]

@@ -30,8 +30,16 @@ algo:
   normalize_inputs: true
   scale_rewards: true
   eval_every: 10000          # frames between evaluations (App. D.2)
-  eval_train_settings: 8
+  eval_train_settings: 8     # a full evaluation: 8 train settings and every test one
   eval_test_settings: null
+  # Most evaluations are interim, on 2 train + 4 test of those settings; every 10th and the last 5 are
+  # full, and the tables read full ones only (training/ppo/evaluation_schedule.py). On HalfCheetah this
+  # cuts evaluation from 2.4x the env steps trained on to 0.8x. full_eval_every: 1 evaluates every setting
+  # every time, the paper's schedule to the letter.
+  interim_eval_train_settings: 2
+  interim_eval_test_settings: 4
+  full_eval_every: 10
+  full_eval_last: 5          # the tables' "last 5 evals"
 # The pre-training stage, used with a trainable encoder (set, mlp): fits the loss preset's encoder on
 # random episodes of the train settings before PPO starts (encoder=<run_dir> loads one instead,
 # encoder=none skips it).

@@ -224,6 +224,10 @@ class PPOConfig(Instantiable):
     eval_every: int
     eval_train_settings: int | None
     eval_test_settings: int | None
+    interim_eval_train_settings: int | None
+    interim_eval_test_settings: int | None
+    full_eval_every: int
+    full_eval_last: int
 
 
 @dataclass(kw_only=True)

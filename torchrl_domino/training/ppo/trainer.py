@@ -8,13 +8,13 @@ penalty, adapted once per iteration as in Algorithm 2) or ``ClipPPOLoss``.
 Every update: collect ``rollout_len`` steps per env, compute advantages, then ``epochs`` passes of
 ``minibatches`` minibatches of Adam, drawn without replacement from a ``TensorDictReplayBuffer`` of the
 update's frames (as TorchRL's sota PPO does). Every ``eval_every`` frames, at a *resume point*: evaluate
-the deterministic policy on the same train and test settings as the model-based recipe, checkpoint, then
-reseed and reset the collection envs (see :class:`PPOTrainer`).
+the deterministic policy on the same train and test settings as the model-based recipe (most evaluations
+on a few of them: :mod:`~torchrl_domino.training.ppo.evaluation_schedule`), checkpoint, then reseed and
+reset the collection envs (see :class:`PPOTrainer`).
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +41,14 @@ from torchrl_domino.modules import (
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.envs import DominoEnvFactory, check_evaluation_counts
 from torchrl_domino.training.evaluation import SettingResult
+from torchrl_domino.training.evaluation_summary import summarize
 from torchrl_domino.training.ppo.encoder_sources import frozen_encoder_from_config
+from torchrl_domino.training.ppo.evaluation_schedule import (
+    EvaluationSchedule,
+    check_schedule,
+    evaluation_frames,
+    updates_to_resume_point,
+)
 from torchrl_domino.training.ppo.return_scaling import ReturnScaler
 from torchrl_domino.training.ppo.update import (
     checked_step,
@@ -98,6 +105,10 @@ def check_ppo_hyperparameters(
     eval_every: int,
     eval_train_settings: int | None,
     eval_test_settings: int | None,
+    interim_eval_train_settings: int | None,
+    interim_eval_test_settings: int | None,
+    full_eval_every: int,
+    full_eval_last: int,
 ) -> None:
     """Refuses an out-of-range PPO value (:class:`PPOTrainer`'s arguments) with one line naming it."""
     if loss not in PPO_LOSSES:
@@ -116,6 +127,7 @@ def check_ppo_hyperparameters(
     if max_grad_norm is not None:
         check_positive_floats("algo.", max_grad_norm=max_grad_norm)
     check_evaluation_counts(eval_train_settings, eval_test_settings)
+    check_schedule(full_eval_every, full_eval_last, interim_eval_train_settings, interim_eval_test_settings)
 
 
 class PPOTrainer(Trainer):
@@ -152,7 +164,11 @@ class PPOTrainer(Trainer):
             return (:class:`~torchrl_domino.training.ppo.return_scaling.ReturnScaler`); evaluations and the
             logged returns stay raw.
         eval_every: frames between evaluations (paper: 10,000).
-        eval_train_settings, eval_test_settings: settings evaluated (``None``: all).
+        eval_train_settings, eval_test_settings: settings a full evaluation plays (``None``: all).
+        interim_eval_train_settings, interim_eval_test_settings: those an interim one plays, spread over
+            the full set's (``None``: as many); see :mod:`~torchrl_domino.training.ppo.evaluation_schedule`.
+        full_eval_every, full_eval_last: every this-many-th evaluation and the run's last this-many are
+            full (``full_eval_every=1``: all, the paper's schedule).
         progress: show tqdm bars.
     """
 
@@ -184,13 +200,19 @@ class PPOTrainer(Trainer):
         eval_every: int = 10_000,
         eval_train_settings: int | None = 8,
         eval_test_settings: int | None = None,
+        interim_eval_train_settings: int | None = 2,
+        interim_eval_test_settings: int | None = 4,
+        full_eval_every: int = 10,
+        full_eval_last: int = 5,
         progress: bool = True,
     ) -> None:
         check_ppo_hyperparameters(
             total_frames=total_frames, rollout_len=rollout_len, epochs=epochs, minibatches=minibatches,
             lr=lr, gamma=gamma, lmbda=lmbda, entropy_coeff=entropy_coeff, loss=loss,
             max_grad_norm=max_grad_norm, eval_every=eval_every, eval_train_settings=eval_train_settings,
-            eval_test_settings=eval_test_settings,
+            eval_test_settings=eval_test_settings, interim_eval_train_settings=interim_eval_train_settings,
+            interim_eval_test_settings=interim_eval_test_settings, full_eval_every=full_eval_every,
+            full_eval_last=full_eval_last,
         )  # fmt: skip
         super().__init__(env_factory, logger, run_dir, seed, progress)
         self.encoder = encoder
@@ -229,8 +251,17 @@ class PPOTrainer(Trainer):
         self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=lr)
         self.minibatch_generator = torch.Generator().manual_seed(seed + 3)
         self.minibatch_buffer = minibatch_buffer(self.frames_per_batch, minibatches, self.minibatch_generator)
-        # the settings every evaluation runs, per split ("train", "test")
+        # the settings a full evaluation runs, per split ("train", "test"), and those an interim one runs
         self.evaluated_settings = self.settings(eval_train_settings, eval_test_settings)
+        self.evaluation_schedule = EvaluationSchedule.build(
+            self.evaluated_settings,
+            len(evaluation_frames(total_frames, self.frames_per_batch, eval_every)),
+            full_eval_every,
+            full_eval_last,
+            interim_eval_train_settings,
+            interim_eval_test_settings,
+        )
+        self.interim_settings = self.evaluation_schedule.interim(self.evaluated_settings)
 
     @classmethod
     def from_config(cls, cfg: DictConfig, run_dir: Path, resuming: bool) -> PPOTrainer:
@@ -279,12 +310,14 @@ class PPOTrainer(Trainer):
             "collection", lambda: self._with_context(self.env_factory.collection_env("train"), RewardSum())
         )
 
-    def evaluation_env(self) -> EnvBase:
-        """One env per evaluated setting (``evaluated_settings``' train then test), with the context,
-        built once: what every evaluation plays."""
-        settings = [*self.evaluated_settings["train"], *self.evaluated_settings["test"]]
+    def evaluation_env(self, full: bool = True) -> EnvBase:
+        """One env per evaluated setting (``evaluated_settings``' train then test; ``full=False``: the
+        ``interim_settings``), with the context, built once: what every full (interim) evaluation plays."""
+        chosen = self.evaluated_settings if full else self.interim_settings
+        settings = [*chosen["train"], *chosen["test"]]
         return self.cached_env(
-            "evaluation", lambda: self._with_context(self.env_factory.evaluation_env(settings))
+            "evaluation" if full else "evaluation/interim",
+            lambda: self._with_context(self.env_factory.evaluation_env(settings)),
         )
 
     # -- state ---------------------------------------------------------------------------------------
@@ -335,10 +368,10 @@ class PPOTrainer(Trainer):
     def _updates_to_resume_point(self) -> int:
         """Updates until the next resume point: the first to reach ``next_eval_frames``, or the budget's
         last."""
-        to_evaluation = math.ceil(
-            (self.counters.next_eval_frames - self.counters.frames) / self.frames_per_batch
+        counters = self.counters
+        return updates_to_resume_point(
+            counters.frames, counters.next_eval_frames, self.total_frames, self.frames_per_batch
         )
-        return min(max(to_evaluation, 1), (self.total_frames - self.counters.frames) // self.frames_per_batch)
 
     def collector(self, env: EnvBase, batches: int) -> Collector:
         """A ``Collector`` of ``batches`` batches of ``rollout_len`` steps per env from ``env`` with the
@@ -415,12 +448,22 @@ class PPOTrainer(Trainer):
         return scalars
 
     def _evaluate_and_save(self, start: float, scalars: dict[str, float]) -> None:
-        """The deterministic actor on every evaluated setting, then the checkpoint and the log."""
-        env = self.evaluation_env()
+        """The deterministic actor on every evaluated setting (a full evaluation) or on the interim
+        settings, then the checkpoint and the log."""
+        full = self.evaluation_schedule.is_full(len(self.counters.history))
+        settings = self.evaluated_settings if full else self.interim_settings
         clock = time.perf_counter()
         results = self.evaluate_policy(
-            env, self.actor, self.evaluated_settings["train"], self.evaluated_settings["test"]
+            self.evaluation_env(full), self.actor, settings["train"], settings["test"]
         )
         self.counters.add_time("evaluate", time.perf_counter() - clock)
+        tracked = self.evaluation_schedule.tracked(results) if full else results
+        tracked_returns = {
+            key.replace("/return", "/tracked_return"): value
+            for key, value in summarize(tracked).items()
+            if key.count("/") == 2 and key.endswith("/return")
+        }
         phases = {f"time/{phase}": seconds for phase, seconds in self.counters.phase_seconds.items()}
-        self.record_evaluation(results, start, {**scalars, **phases})
+        self.record_evaluation(
+            results, start, {**scalars, **phases, **tracked_returns, "eval/full": float(full)}
+        )

@@ -12,6 +12,10 @@ that writes its context) on the same env:
 * **batched envs (before)**: the pipeline up to commit 495c711. Collection: a ``ParallelEnv`` of
   ``num_envs`` single envs (a process each) with ``ContextTransform`` and ``RewardSum`` on top.
   Evaluation: a ``SerialEnv`` of one single env per setting.
+* **vector, TorchRL's TanhNormal actor** (collection only): ours with TorchRL's ``ProbabilisticActor``
+  over the same network, which builds a ``TanhNormal`` at every call, where ours
+  (``TanhNormalActor``) writes the same draw and log-probability out; ``actor_ratio_vs_torchrl=``
+  is its collection time / ours.
 * **gymnasium (floor)**: a hand-written loop over the same gymnasium envs: the confounders set per
   episode, the history kept in numpy, the encoder's and the actor's ``nn.Module`` called on plain
   tensors (one call per step for all copies), the TanhNormal sample and its log-probability written
@@ -66,6 +70,7 @@ from torchrl_domino.benchmarking.ppo_throughput import (
     compare_with_plain,
     evaluation_round,
     plain_update_round,
+    torchrl_actor,
     update_round,
 )
 from torchrl_domino.objectives.kl_penalty_ppo import FORWARD_PATHS
@@ -129,6 +134,9 @@ def main() -> None:
                 ("collection", "vector (ours)"): collector_round(
                     trainer.collection_env(), trainer.actor, trainer.frames_per_batch
                 ),
+                ("collection", "vector, TorchRL's TanhNormal actor"): collector_round(
+                    trainer.collection_env(), torchrl_actor(trainer.actor), trainer.frames_per_batch
+                ),
                 ("collection", "batched envs (before)"): collector_round(
                     parallel, trainer.actor, trainer.frames_per_batch
                 ),
@@ -178,6 +186,10 @@ def main() -> None:
         f"\nper {EVAL_EVERY} frames and one evaluation: ours {ours:.1f} s, before "
         f"{mix_seconds('batched envs (before)'):.1f} s, floor {mix_seconds('gymnasium (floor)'):.1f} s"
     )
+    actor_ratio = (
+        per_step["collection", "vector, TorchRL's TanhNormal actor"] / per_step["collection", "vector (ours)"]
+    )
+    print(f"actor_ratio_vs_torchrl={actor_ratio:.2f}")
     print(f"ratio_vs_before={mix_seconds('batched envs (before)') / ours:.2f}")
     print(f"ratio_vs_gymnasium={mix_seconds('gymnasium (floor)') / ours:.2f}")
     print(f"update_ratio_vs_plain={update_ratio:.3f}")

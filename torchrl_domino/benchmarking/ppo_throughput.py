@@ -18,6 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import Compose, ParallelEnv, RewardSum, SerialEnv, TransformedEnv
+from torchrl.modules import ProbabilisticActor
 
 import torchrl_domino  # noqa: F401  (registers the envs)
 from torchrl_domino.train import build_trainer
@@ -51,6 +52,20 @@ def build_ppo_trainer(
         ]
     )
     return build_trainer(cfg, run_dir)
+
+
+def torchrl_actor(actor: ProbabilisticActor) -> ProbabilisticActor:
+    """TorchRL's own ``ProbabilisticActor`` over ``actor``'s network (the same parameters), its TanhNormal
+    built at every call: the policy call before :class:`~torchrl_domino.modules.TanhNormalActor`."""
+    sampler = actor.module[-1]
+    return ProbabilisticActor(
+        actor.module[0],
+        in_keys=sampler.in_keys,
+        spec=actor.spec[sampler.out_keys[0]],
+        distribution_class=sampler.distribution_class,
+        distribution_kwargs=sampler.distribution_kwargs,
+        return_log_prob=True,
+    )
 
 
 # -- the pipeline before the vector env --------------------------------------------------------------

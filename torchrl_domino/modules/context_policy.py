@@ -10,10 +10,17 @@ from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
 from torchrl_domino import keys
 from torchrl_domino.modules.running_normalizer import RunningNormalizer
+from torchrl_domino.modules.tanh_normal import (
+    TanhBounds,
+    tanh_normal_deterministic,
+    tanh_normal_draw,
+    tanh_normal_log_prob_bounded,
+)
 
 
 class ContextConditionedMLP(nn.Module):
@@ -76,6 +83,46 @@ def _in_keys(context_size: int) -> list[str]:
     return [keys.OBSERVATION, keys.CONTEXT] if context_size else [keys.OBSERVATION]
 
 
+class TanhNormalActor(ProbabilisticActor):
+    """TorchRL's ``ProbabilisticActor`` over a ``TanhNormal(loc, scale, low, high)``, whose call writes
+    what TorchRL's writes (``loc``, ``scale``, ``action``, ``action_log_prob``) without building the
+    distribution: :mod:`~torchrl_domino.modules.tanh_normal`'s draw under ``ExplorationType.RANDOM``
+    (the ``Collector``'s), its deterministic sample under ``DETERMINISTIC`` (the evaluation's, and the
+    actor's default), each with TorchRL's log-probability. Everything else (``get_dist`` for the losses,
+    the other exploration types, an output tensordict) is TorchRL's own.
+
+    Why not TorchRL's forward: building the ``TanhNormal`` each call (bound checks, an
+    ``Independent(Normal)``, a chain of torch ``Transform`` objects, scoring through them) was ~40% of a
+    Pendulum collection step; the values are the same (``tests/test_tanh_normal.py``: the same draw under
+    a seed, log-probabilities within float rounding).
+    """
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        distribution_kwargs = self.module[-1].distribution_kwargs
+        low = torch.as_tensor(distribution_kwargs.get("low", -1.0), dtype=torch.float32)
+        high = torch.as_tensor(distribution_kwargs.get("high", 1.0), dtype=torch.float32)
+        self._bounds = TanhBounds(low, high)
+
+    def forward(self, *args: object, **kwargs: object) -> TensorDictBase:
+        explore = exploration_type() or self.module[-1].default_interaction_type
+        written = explore in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC)
+        if kwargs or len(args) != 1 or not isinstance(args[0], TensorDictBase) or not written:
+            return super().forward(*args, **kwargs)
+        tensordict = args[0]
+        params, sampler = self.module[0], self.module[-1]
+        tensordict = params(tensordict)
+        loc, scale = (tensordict.get(key) for key in sampler.in_keys)
+        bounds = self._bounds.to(loc)
+        if explore is ExplorationType.RANDOM:
+            action, log_prob = tanh_normal_draw(loc, scale, bounds)
+        else:
+            action = tanh_normal_deterministic(loc, bounds)
+            log_prob = tanh_normal_log_prob_bounded(action, loc, scale, bounds)
+        action_key, log_prob_key = sampler.out_keys
+        return tensordict.set(action_key, action).set(log_prob_key, log_prob)
+
+
 def make_actor(
     obs_dim: int,
     context_size: int,
@@ -83,17 +130,17 @@ def make_actor(
     hidden_sizes: Sequence[int] = (64, 64),
     activation: type[nn.Module] = nn.Tanh,
     normalize_inputs: bool = False,
-) -> ProbabilisticActor:
-    """π(a | s, c): a TanhNormal within ``action_spec``'s bounds; writes ``loc``, ``scale``, ``action``
-    and ``action_log_prob`` (``activation``: PPO's tanh; PEARL's SAC uses ReLU; ``normalize_inputs``:
-    see :class:`ContextConditionedMLP`)."""
+) -> TanhNormalActor:
+    """π(a | s, c): a TanhNormal within ``action_spec``'s bounds (a :class:`TanhNormalActor`); writes
+    ``loc``, ``scale``, ``action`` and ``action_log_prob`` (``activation``: PPO's tanh; PEARL's SAC uses
+    ReLU; ``normalize_inputs``: see :class:`ContextConditionedMLP`)."""
     act_dim = action_spec.shape[-1]
     mlp = ContextConditionedMLP(
         obs_dim, context_size, 2 * act_dim, hidden_sizes, activation, normalize_inputs
     )
     net = _GaussianParams(mlp)
     module = TensorDictModule(net, in_keys=_in_keys(context_size), out_keys=["loc", "scale"])
-    return ProbabilisticActor(
+    return TanhNormalActor(
         module,
         in_keys=["loc", "scale"],
         spec=action_spec,

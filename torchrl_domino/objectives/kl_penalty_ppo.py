@@ -18,8 +18,6 @@ tensordict in, the same ``TensorDict`` of losses out): see :class:`IterationKLPE
 
 from __future__ import annotations
 
-import copy
-import math
 from typing import Any
 
 import torch
@@ -32,50 +30,13 @@ from torchrl.objectives import KLPENPPOLoss
 from torchrl.objectives.common import AUTO_LOSS_MASK_KEYS
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_domino.modules.tanh_normal import (
+    TanhBounds,
+    tanh_normal_log_prob_bounded,
+    tanh_normal_log_prob_pre_tanh,
+)
+
 FORWARD_PATHS = ("torchrl", "modules", "written")
-_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
-
-
-def tanh_normal_log_prob_pre_tanh(
-    pre_tanh: Tensor, loc: Tensor, scale: Tensor, log_half_range: Tensor
-) -> Tensor:
-    """log-density of a ``TanhNormal(loc, scale)`` mapped onto bounds of half-width ``exp(log_half_range)``
-    at the action whose value before the tanh is ``pre_tanh``, summed over the last dim: TorchRL's
-    ``TanhNormal.log_prob`` term by term (the Normal's density, minus the tanh's and the affine map's
-    log-Jacobians as ``TanhTransform`` and ``AffineTransform`` compute them), without the distribution."""
-    normal = -((pre_tanh - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI
-    log_det = 2.0 * (math.log(2.0) - pre_tanh - torch.nn.functional.softplus(-2.0 * pre_tanh))
-    return -(log_det + log_half_range).sum(-1) + normal.sum(-1)
-
-
-class _Bounds:
-    """An action box's centre, half-width and log half-width, as ``TanhNormal``'s affine map has them."""
-
-    def __init__(self, low: Tensor, high: Tensor) -> None:
-        self.middle, self.half_range = (high + low) / 2, (high - low) / 2
-        self.log_half_range = self.half_range.abs().log()
-
-    def to(self, like: Tensor) -> _Bounds:
-        if self.middle.device == like.device and self.middle.dtype == like.dtype:
-            return self
-        moved = copy.copy(self)
-        moved.middle, moved.half_range, moved.log_half_range = (
-            t.to(like) for t in (self.middle, self.half_range, self.log_half_range)
-        )
-        return moved
-
-
-def _tanh_normal_log_prob(action: Tensor, loc: Tensor, scale: Tensor, bounds: _Bounds) -> Tensor:
-    lim = 1.0 - torch.finfo(action.dtype).resolution
-    pre_tanh = ((action - bounds.middle) / bounds.half_range).clamp(-lim, lim).atanh()
-    return tanh_normal_log_prob_pre_tanh(pre_tanh, loc, scale, bounds.log_half_range)
-
-
-def tanh_normal_log_prob(action: Tensor, loc: Tensor, scale: Tensor, low: Tensor, high: Tensor) -> Tensor:
-    """``TanhNormal(loc, scale, low=low, high=high).log_prob(action)``, written out: the action mapped back
-    through the bounds and TorchRL's safe atanh (clamped to ±(1 − the dtype's resolution)), then
-    :func:`tanh_normal_log_prob_pre_tanh`."""
-    return _tanh_normal_log_prob(action, loc, scale, _Bounds(low, high))
 
 
 def normal_kl(loc_p: Tensor, scale_p: Tensor, loc_q: Tensor, scale_q: Tensor) -> Tensor:
@@ -105,7 +66,7 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
     * ``"modules"``: the actor and the critic called once, one ``TanhNormal`` for the log-probability
       and the entropy draw, the KL in closed form (the one TorchRL finds registered for the pair);
     * ``"written"`` (the default): the same, the TanhNormal's log-probability and its one-draw entropy
-      written out (:func:`tanh_normal_log_prob`): no distribution object at all;
+      written out (:mod:`~torchrl_domino.modules.tanh_normal`): no distribution object at all;
     * ``"torchrl"``: TorchRL's own ``forward``, also the fallback elsewhere.
 
     Each term is TorchRL's (``tests/test_kl_penalty_ppo.py`` checks the three paths agree, losses and
@@ -182,7 +143,7 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
             "critic": critic,
             "low": low,
             "high": high,
-            "bounds": _Bounds(low, high),
+            "bounds": TanhBounds(low, high),
         }
 
     # the faster path's check of the tensors shared with the modules is redone wherever they may change
@@ -224,7 +185,7 @@ class IterationKLPENPPOLoss(KLPENPPOLoss):
             log_prob = dist.log_prob(action)
         else:
             bounds = fast["bounds"].to(loc)
-            log_prob = _tanh_normal_log_prob(action, loc, scale, bounds)
+            log_prob = tanh_normal_log_prob_bounded(action, loc, scale, bounds)
         log_weight = (log_prob - prev_log_prob).unsqueeze(-1)
         kl_approx = (prev_log_prob - log_prob).unsqueeze(-1)
         advantage = tensordict.get(keys.advantage)

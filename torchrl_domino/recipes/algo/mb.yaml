@@ -11,7 +11,7 @@ trajectories_per_iteration: 10
 epochs: 50                 # passes over the replay buffer per iteration
 batch_size: 128
 lr: 1.0e-4
-compute_dtype: null        # "bfloat16": the update under autocast, ~2x faster on bf16 CPUs (docs/performance.md)
+compute_dtype: null        # "bfloat16": the update under autocast, 1.06-1.25x on bf16 CPUs (docs/performance.md)
 dynamics_weight_decays: [] # per-layer L2 on the dynamics' weights, input layer first, the last for the rest
 encoder_weight_decays: []  # the same on the context encoder's; [] none (the appendix), budget=official: the code's
 num_negatives: 15          # K - 1 negatives of each InfoNCE term

@@ -25,6 +25,7 @@ from omegaconf import OmegaConf
 import domino_envs
 import torchrl_domino.train as train
 from torchrl_domino.training import CheckpointError, load_checkpoint
+from torchrl_domino.training.config.checks import compose_config
 from torchrl_domino.training.run.checkpoint import save_checkpoint
 from torchrl_domino.training.run.run_dir import LOCK_FILE, RUN_FILES, RunDirInUseError, RunLock, lock_run_dir
 
@@ -288,3 +289,15 @@ def test_creating_the_envs_prints_no_settotalmass_warning(tmp_path):
     ours, control = done.stderr.split("ENVS DONE\n")
     assert "settotalmass" not in ours + done.stdout
     assert "settotalmass" in control  # the way MuJoCo warns is still the way this test looks for it
+
+
+def test_a_checkpoint_whose_mass_rule_differs_is_refused_and_an_older_one_without_it_resumes(tmp_path):
+    trainer = train.build_trainer(compose_config(["recipe=ppo_none", *SMOKE, "logger=none"]), tmp_path)
+    state = trainer.state_dict()
+    assert state["mass_scales"] == "mass_and_inertia"  # what env.mass_scales was for this run
+    save_checkpoint(tmp_path, {**state, "mass_scales": "body_mass"})
+    with pytest.raises(ValueError, match=r"'mass_scales': 'body_mass'.*'mass_scales': 'mass_and_inertia'"):
+        trainer.resume()
+    save_checkpoint(tmp_path, {key: value for key, value in state.items() if key != "mass_scales"})
+    trainer.resume()  # made before checkpoints carried the mass rule: not checked
+    trainer.close()

@@ -53,13 +53,9 @@ def test_a_bad_schedule_value_is_refused_by_name(override, message, tmp_path, sm
 
 
 def test_a_run_alternates_interim_and_full_evaluations_and_the_tables_read_the_full_ones(tmp_path, smoke):
-    cfg = compose_config(
-        [
-            "recipe=ppo_none", *smoke, "logger=none", "algo.total_frames=200", "algo.eval_every=40",
-            "algo.eval_test_settings=3", "algo.interim_eval_test_settings=1",
-            "algo.full_eval_every=2", "algo.full_eval_last=1",
-        ]  # fmt: skip
-    )
+    schedule = ["algo.interim_eval_test_settings=1", "algo.full_eval_every=2", "algo.full_eval_last=1"]
+    budget = ["algo.total_frames=200", "algo.eval_every=40", "algo.eval_test_settings=3"]
+    cfg = compose_config(["recipe=ppo_none", *smoke, "logger=none", *budget, *schedule])
     trainer = build_trainer(cfg, tmp_path)
     trainer.train()
     history = trainer.counters.history

@@ -134,14 +134,16 @@ class Trainer:
 
     # -- checkpoints and summary ---------------------------------------------------------------------
     def identity(self) -> dict[str, Any]:
-        """What a checkpoint must match to be resumed by this trainer."""
-        return {"kind": self.kind, "env_id": self.info.env_id}
+        """What a checkpoint must match to be resumed by this trainer (saved in every checkpoint): the
+        kind of run, the env, and what its ``mass`` scales."""
+        return {"kind": self.kind, "env_id": self.info.env_id, "mass_scales": self.env_factory.mass_scales}
 
     def load_own_checkpoint(self) -> dict[str, Any]:
-        """``run_dir``'s last checkpoint, after checking that it is this kind of run on this env."""
+        """``run_dir``'s last checkpoint, after checking that it is this kind of run on this env (a key
+        a checkpoint predates, such as ``mass_scales`` before 2026-12-25, is not checked)."""
         state = load_checkpoint(self.run_dir)
-        expected = self.identity()
-        found = {key: state.get(key) for key in expected}
+        expected = {key: value for key, value in self.identity().items() if key in state}
+        found = {key: state[key] for key in expected}
         if found != expected:
             raise ValueError(f"checkpoint in {self.run_dir} is from a {found} run; this run is {expected}")
         return state

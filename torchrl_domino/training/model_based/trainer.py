@@ -230,9 +230,7 @@ class ModelBasedTrainer(Trainer):
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            "kind": self.kind,
-            "env_id": self.info.env_id,
-            "preset": self.model.preset.name,
+            **self.identity(),
             "modules": {name: m.state_dict() for name, m in self._modules().items()},
             "optimizers": self.updater.state_dict(),
             "buffer": self.buffer[: len(self.buffer)] if len(self.buffer) else None,

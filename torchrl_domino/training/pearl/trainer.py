@@ -231,8 +231,7 @@ class PEARLTrainer(Trainer):
     # -- state ---------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {
-            "kind": self.kind,
-            "env_id": self.info.env_id,
+            **self.identity(),
             "loss_module": self.loss_module.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict(),

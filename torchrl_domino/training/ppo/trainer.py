@@ -323,8 +323,7 @@ class PPOTrainer(Trainer):
     # -- state ---------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         return {
-            "kind": self.kind,
-            "env_id": self.info.env_id,
+            **self.identity(),
             "encoder_info": self.encoder_info,
             "encoder": self.encoder.state_dict() if self.encoder is not None else None,
             "loss_module": self.loss_module.state_dict(),

@@ -15,7 +15,8 @@ from torchrl_domino.training.trainer import Trainer
 SMOKE = ["budget=smoke", "logger=none", "progress=false"]
 # The groups swept per algorithm. PPO's env, encoder, dynamics and loss are built by the same
 # functions as the model-based ones, so its algo group is the new ground; PEARL reads only env and algo
-# (PPO plans nothing and PEARL infers its own context: their other groups ride along unused).
+# (PPO plans nothing and PEARL infers its own context: an override of a group they do not read is
+# refused, test_an_override_of_a_group_the_trainer_does_not_read_is_refused).
 READS = {
     "mb_domino": ("env", "encoder", "dynamics", "loss", "planner", "algo"),
     "ppo_domino": ("algo",),
@@ -75,3 +76,18 @@ def test_a_negative_value_is_a_one_line_error_with_nothing_left(recipe, name, tm
     assert message.startswith("error: ") and "\n" not in message, message
     assert f"{name.rsplit('.', 1)[-1]}=-1" in message, message  # it names the value
     assert not run_dir.exists()
+
+
+@pytest.mark.parametrize(
+    ("recipe", "override"),
+    [("ppo_domino", "planner.horizon=10"), ("ppo_none", "planner=icem"), ("pearl", "loss=mino"),
+     ("pearl", "encoder.history_len=20"), ("pearl", "dynamics.hidden_size=8")],
+)  # fmt: skip
+def test_an_override_of_a_group_the_trainer_does_not_read_is_refused(recipe, override, tmp_path):
+    run_dir = tmp_path / "run"
+    with pytest.raises(SystemExit) as error:
+        main([f"recipe={recipe}", *SMOKE, override, f"hydra.run.dir={run_dir}"])
+    message = str(error.value.code)
+    group = override.split("=")[0].split(".")[0]
+    assert message.startswith(f"error: {override}: ") and f"does not read the {group} group" in message
+    assert "\n" not in message and not run_dir.exists()

@@ -37,7 +37,8 @@ class Trainer:
         seed: the run's seed.
         progress: show tqdm bars.
 
-    Subclasses set :attr:`kind` (the checkpoint's ``"kind"``) and :attr:`log_step_key`, keep their
+    Subclasses set :attr:`kind` (the checkpoint's ``"kind"``), :attr:`log_step_key` and
+    :attr:`config_groups`, keep their
     counters in ``counters`` (a dataclass whose fields are the run's summary, with the evaluation
     ``history``) and implement :meth:`from_config`, ``train``, ``resume`` and ``state_dict``.
     """
@@ -45,6 +46,8 @@ class Trainer:
     kind: ClassVar[str]
     #: the history entries' key that is their logging step (``None``: the entry's index)
     log_step_key: ClassVar[str | None] = None
+    #: the root config's groups that ``from_config`` reads; an override of another one is refused
+    config_groups: ClassVar[tuple[str, ...]] = ("env", "encoder", "dynamics", "loss", "planner", "algo")
 
     def __init__(
         self,

@@ -234,6 +234,7 @@ def check_overrides(overrides: Sequence[str]) -> DictConfig:
     for override in _group_choices(parsed):
         _check_group(override.key_or_group, override.value())
     cfg = compose_config(list(overrides))
+    _check_read_groups(parsed, cfg)
     _check_confounded_env(cfg)
     _check_values(cfg)
     _check_shared_factors(cfg)
@@ -298,13 +299,42 @@ def _check_shared_factors(cfg: DictConfig) -> None:
         raise ConfigError(f"env {env_id}: {error}") from None
 
 
+# the root groups a trainer may leave unread (env, algo and the rest are read by every one)
+_OPTIONAL_GROUPS = ("encoder", "dynamics", "loss", "planner", "pretrain")
+
+
+def _check_read_groups(parsed: Sequence[Override], cfg: DictConfig) -> None:
+    """An override of a group the run's trainer never reads (``planner.horizon=10`` for PPO, ``loss=mino``
+    for PEARL) would change nothing: one line naming it, before the run directory exists."""
+    trainer = _trainer_class(cfg)
+    if trainer is None:
+        return
+    for override in parsed:
+        group = str(override.key_or_group).lstrip("+~").split(".")[0].split("@")[0]
+        if group in _OPTIONAL_GROUPS and group not in trainer.config_groups:
+            raise ConfigError(
+                f"{override.input_line}: a {trainer.kind} run ({trainer.__name__}) does not read the {group} "
+                f"group; drop it (it reads {', '.join(trainer.config_groups)})"
+            )
+
+
+def _trainer_class(cfg: DictConfig) -> type | None:
+    """The trainer class ``algo._target_`` names, or ``None`` where it names none (the entry point reports
+    that)."""
+    from torchrl_domino.training.trainer import Trainer
+
+    try:
+        target = get_class(str(OmegaConf.select(cfg, "algo._target_")))
+    except Exception:
+        return None
+    return target if isinstance(target, type) and issubclass(target, Trainer) else None
+
+
 def _is_model_based(cfg: DictConfig) -> bool:
     from torchrl_domino.training.model_based.trainer import ModelBasedTrainer
 
-    try:
-        return issubclass(get_class(str(OmegaConf.select(cfg, "algo._target_"))), ModelBasedTrainer)
-    except Exception:  # not a class: the entry point reports it
-        return False
+    trainer = _trainer_class(cfg)
+    return trainer is not None and issubclass(trainer, ModelBasedTrainer)
 
 
 def _check_confounded_env(cfg: DictConfig) -> None:

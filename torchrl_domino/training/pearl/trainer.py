@@ -91,6 +91,7 @@ class PEARLTrainer(Trainer):
 
     kind = "pearl"
     log_step_key = "frames"
+    config_groups = ("env", "algo")  # its context is PEARL's own q(z | c)
 
     def __init__(
         self,

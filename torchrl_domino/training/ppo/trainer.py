@@ -174,6 +174,7 @@ class PPOTrainer(Trainer):
 
     kind = "ppo"
     log_step_key = "frames"
+    config_groups = ("env", "encoder", "dynamics", "loss", "algo", "pretrain")  # the encoder's pre-training
 
     def __init__(
         self,

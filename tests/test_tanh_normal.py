@@ -9,6 +9,7 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor, TanhNormal
 
+from torchrl_domino.benchmarking.ppo_throughput import torchrl_actor
 from torchrl_domino.modules import make_actor
 from torchrl_domino.modules.tanh_normal import (
     TanhBounds,
@@ -55,15 +56,8 @@ def test_the_deterministic_sample_and_the_log_prob_are_torchrls(params):
 def test_the_actor_writes_what_torchrls_probabilistic_actor_writes(explore):
     spec = Bounded(-2 * torch.ones(2), torch.tensor([2.0, 0.5]), shape=(2,))
     ours = make_actor(obs_dim=3, context_size=0, action_spec=spec)
-    module = ours.module[0]
-    torchrl = ProbabilisticActor(
-        module,
-        in_keys=["loc", "scale"],
-        spec=spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
-        return_log_prob=True,
-    )
+    torchrl = torchrl_actor(ours)  # TorchRL's own actor over the same network
+    assert type(torchrl) is ProbabilisticActor and torchrl.module[0] is ours.module[0]
     observation = TensorDict({"observation": torch.randn(16, 3)}, [16])
     outputs = []
     for actor in (ours, torchrl):

@@ -113,7 +113,7 @@ class TanhNormalActor(ProbabilisticActor):
         params, sampler = self.module[0], self.module[-1]
         tensordict = params(tensordict)
         loc, scale = (tensordict.get(key) for key in sampler.in_keys)
-        bounds = self._bounds.to(loc)
+        bounds = self._bounds = self._bounds.to(loc)  # moved once, with the module's first call there
         if explore is ExplorationType.RANDOM:
             action, log_prob = tanh_normal_draw(loc, scale, bounds)
         else:

@@ -41,7 +41,7 @@ from torchrl_domino.modules import (
 from torchrl_domino.objectives import IterationKLPENPPOLoss
 from torchrl_domino.training.envs import DominoEnvFactory, check_evaluation_counts
 from torchrl_domino.training.evaluation import SettingResult
-from torchrl_domino.training.evaluation_summary import summarize
+from torchrl_domino.training.evaluation_summary import split_means
 from torchrl_domino.training.ppo.encoder_sources import frozen_encoder_from_config
 from torchrl_domino.training.ppo.evaluation_schedule import (
     EvaluationSchedule,
@@ -459,9 +459,8 @@ class PPOTrainer(Trainer):
         self.counters.add_time("evaluate", time.perf_counter() - clock)
         tracked = self.evaluation_schedule.tracked(results) if full else results
         tracked_returns = {
-            key.replace("/return", "/tracked_return"): value
-            for key, value in summarize(tracked).items()
-            if key.count("/") == 2 and key.endswith("/return")
+            f"eval/{split}/tracked_return": means["episode_return"]
+            for split, means in split_means(tracked).items()
         }
         phases = {f"time/{phase}": seconds for phase, seconds in self.counters.phase_seconds.items()}
         self.record_evaluation(
